@@ -1,0 +1,72 @@
+cmake_minimum_required(VERSION 3.25)
+project(hyperskin VERSION 0.1.0 LANGUAGES CXX)
+
+option(HYPERSKIN_BUILD_APP "Build the hyperskin command-line tool" ON)
+option(HYPERSKIN_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(HYPERSKIN_BUILD_BENCH "Build the benchmark program" ON)
+option(HYPERSKIN_NATIVE "Optimise for the building machine's CPU (-march=native)" ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+include(cmake/dependencies.cmake)
+
+# Warnings, applied PRIVATE to our own targets only.
+set(HYPERSKIN_WARNINGS -Wall -Wextra -Wpedantic -Wno-unknown-pragmas)
+
+# ---- hyperskin::core: the method. Eigen + OpenMP (+ Clp for the simplex LPs); no I/O, no printing.
+add_library(hyperskin_core
+  src/vertex_transforms.cpp
+  src/closest_flat.cpp
+  src/simplex.cpp
+  src/skinning.cpp
+  src/metrics.cpp
+  src/fit.cpp
+  src/synthetic.cpp
+)
+add_library(hyperskin::core ALIAS hyperskin_core)
+target_include_directories(hyperskin_core PUBLIC include PRIVATE src)
+target_compile_features(hyperskin_core PUBLIC cxx_std_20)
+target_link_libraries(hyperskin_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX PRIVATE PkgConfig::CLP)
+target_compile_options(hyperskin_core PRIVATE ${HYPERSKIN_WARNINGS})
+if(HYPERSKIN_NATIVE)
+  # PUBLIC: every translation unit that uses Eigen must agree on the vector width (Eigen's alignment is part of its ABI).
+  target_compile_options(hyperskin_core PUBLIC -march=native)
+endif()
+# Eigen must not start threads of its own: our loops are parallel over fixed blocks, which keeps results identical
+# for any thread count.
+target_compile_definitions(hyperskin_core PUBLIC EIGEN_DONT_PARALLELIZE)
+
+# ---- hyperskin::io: file formats (OBJ, npy, DMAT, Tmat, skin.txt).
+add_library(hyperskin_io
+  src/io/obj.cpp
+  src/io/npy.cpp
+  src/io/dmat.cpp
+  src/io/skin_txt.cpp
+)
+add_library(hyperskin::io ALIAS hyperskin_io)
+target_include_directories(hyperskin_io PUBLIC include)
+target_link_libraries(hyperskin_io PUBLIC hyperskin_core)
+target_compile_options(hyperskin_io PRIVATE ${HYPERSKIN_WARNINGS})
+
+if(HYPERSKIN_BUILD_APP)
+  add_executable(hyperskin app/main.cpp app/commands.cpp)
+  target_link_libraries(hyperskin PRIVATE hyperskin_core hyperskin_io CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_compile_options(hyperskin PRIVATE ${HYPERSKIN_WARNINGS})
+  target_compile_definitions(hyperskin PRIVATE HYPERSKIN_VERSION="${PROJECT_VERSION}")
+  # The binary lives at build/hyperskin.
+  set_target_properties(hyperskin PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+endif()
+
+# Where the shared datasets are, if they exist (tests skip their cases when not).
+get_filename_component(HYPERSKIN_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" ABSOLUTE)
+
+if(HYPERSKIN_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+
+if(HYPERSKIN_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,332 @@
+#include "commands.h"
+
+#include <hyperskin/io/npy.h>
+#include <hyperskin/io/obj.h>
+#include <hyperskin/io/skin_txt.h>
+#include <hyperskin/metrics.h>
+#include <hyperskin/skinning.h>
+#include <omp.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace hyperskin::app {
+namespace {
+
+std::atomic<bool> g_interrupted{false};
+struct Interrupted {};
+
+void on_sigint(int) { g_interrupted = true; }
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+int exit_code_of(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::InvalidArgument: return kUsage;
+    case ErrorCode::InvalidInput: return kInvalidInput;
+    case ErrorCode::Io: return kIoError;
+    case ErrorCode::Numerical: return kNumerical;
+  }
+  return kNumerical;
+}
+
+/// Runs body, turning every failure into a one-line message on stderr and an exit code.
+template <class Body>
+int guarded(Body&& body) {
+  std::signal(SIGINT, on_sigint);
+  try {
+    return body();
+  } catch (const Interrupted&) {
+    std::fprintf(stderr, "hyperskin: interrupted; no output was written\n");
+    return kInterrupted;
+  } catch (const Error& e) {
+    std::fprintf(stderr, "hyperskin: error: %s\n", e.what());
+    return exit_code_of(e.code());
+  } catch (const fs::filesystem_error& e) {
+    std::fprintf(stderr, "hyperskin: error: %s\n", e.what());
+    return kIoError;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "hyperskin: error: out of memory\n");
+    return kNumerical;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hyperskin: error: %s\n", e.what());
+    return kNumerical;
+  }
+}
+
+void set_threads(const CommonArgs& common) {
+  if (common.threads > 0) omp_set_num_threads(common.threads);
+}
+
+/// An output directory that appears only when complete: files go into a hidden sibling, renamed into place by
+/// commit(). Destroying it uncommitted removes the partial files.
+class StagedDirectory {
+ public:
+  StagedDirectory(const std::string& target, bool force, const std::vector<std::string>& inputs) : target_(target) {
+    if (target_.empty()) throw Error(ErrorCode::InvalidArgument, "--out: no output directory given");
+    std::error_code ec;
+    if (fs::exists(target_, ec)) {
+      if (!fs::is_directory(target_, ec))
+        throw Error(ErrorCode::Io, "--out " + target + ": exists and is not a directory");
+      if (!fs::is_empty(target_, ec) && !force)
+        throw Error(ErrorCode::Io, "--out " + target + ": directory exists and is not empty (use --force to replace it)");
+    }
+    // Never replace a directory that holds an input.
+    const fs::path canonical_target = fs::weakly_canonical(fs::absolute(target_), ec);
+    for (const auto& in : inputs) {
+      const fs::path p = fs::weakly_canonical(fs::absolute(in), ec);
+      auto [t, q] = std::mismatch(canonical_target.begin(), canonical_target.end(), p.begin(), p.end());
+      if (t == canonical_target.end())
+        throw Error(ErrorCode::InvalidArgument, "--out " + target + ": would overwrite the input " + in);
+    }
+    fs::path parent = fs::absolute(target_).parent_path();
+    fs::create_directories(parent, ec);
+    staging_ = parent / ("." + fs::absolute(target_).filename().string() + ".partial-" + std::to_string(getpid()));
+    fs::remove_all(staging_, ec);
+    if (!fs::create_directory(staging_, ec))
+      throw Error(ErrorCode::Io, "--out " + target + ": cannot create a directory in " + parent.string() + " (" +
+                                     ec.message() + ")");
+  }
+  ~StagedDirectory() {
+    std::error_code ec;
+    if (!committed_) fs::remove_all(staging_, ec);
+  }
+  StagedDirectory(const StagedDirectory&) = delete;
+  StagedDirectory& operator=(const StagedDirectory&) = delete;
+
+  std::string file(const std::string& name) const { return (staging_ / name).string(); }
+
+  void commit() {
+    std::error_code ec;
+    fs::path old;
+    if (fs::exists(target_, ec)) {
+      old = staging_;
+      old += ".old";
+      fs::rename(target_, old, ec);
+      if (ec) throw Error(ErrorCode::Io, "--out " + target_.string() + ": cannot replace it (" + ec.message() + ")");
+    }
+    fs::rename(staging_, target_, ec);
+    if (ec) {
+      if (!old.empty()) fs::rename(old, target_, ec);
+      throw Error(ErrorCode::Io, "--out " + target_.string() + ": cannot move the result into place");
+    }
+    committed_ = true;
+    if (!old.empty()) fs::remove_all(old, ec);
+  }
+
+ private:
+  fs::path target_, staging_;
+  bool committed_ = false;
+};
+
+/// Progress printer for the library's callback; throws Interrupted on Ctrl-C.
+ProgressCallback make_progress(bool quiet) {
+  return [quiet](const Progress& p) {
+    if (g_interrupted) throw Interrupted{};
+    if (quiet) return true;
+    if (p.error >= 0)
+      std::fprintf(stderr, "[%-17s] %-44s E_RMS %-10.5g %7.2f s\n", p.stage.c_str(), p.message.c_str(), p.error,
+                   p.seconds);
+    else
+      std::fprintf(stderr, "[%-17s] %-55s %7.2f s\n", p.stage.c_str(), p.message.c_str(), p.seconds);
+    return true;
+  };
+}
+
+/// Row-major P x H x 3 x 4 copy of the rig's transforms (the layout of transforms.npy).
+std::vector<double> transforms_pj34(const Rig& rig) {
+  const int P = rig.num_poses(), H = rig.num_handles();
+  std::vector<double> out(static_cast<size_t>(P) * H * 12);
+  for (int p = 0; p < P; ++p)
+    for (int j = 0; j < H; ++j)
+      for (int e = 0; e < 12; ++e) out[(static_cast<size_t>(p) * H + j) * 12 + e] = rig.transforms(12 * p + e, j);
+  return out;
+}
+
+json metrics_json(const Metrics& m, const Rig& rig, int n, int P) {
+  const WeightStats w = weight_stats(rig.weights);
+  return {{"e_rms", m.e_rms},
+          {"kg_error", m.kg_error},
+          {"max_distance_over_diagonal", m.max_distance},
+          {"mean_distance_over_diagonal", m.mean_distance},
+          {"rest_diagonal", m.diagonal},
+          {"bpvf", bits_per_vertex_frame(n, P, rig.num_handles())},
+          {"weights",
+           {{"min", w.min},
+            {"max", w.max},
+            {"max_row_sum_error", w.max_row_sum_error},
+            {"mean_nonzeros", w.mean_nonzeros},
+            {"max_nonzeros", w.max_nonzeros},
+            {"mean_above_0.1", w.mean_above_tenth}}}};
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  std::ofstream f(path, std::ios::binary);
+  f << text;
+  f.close();
+  if (!f) throw Error(ErrorCode::Io, path + ": cannot write");
+}
+
+}  // namespace
+
+int run_fit(const FitArgs& args, const CommonArgs& common) {
+  return guarded([&] {
+    set_threads(common);
+    const auto started = std::chrono::steady_clock::now();
+    std::vector<std::string> inputs = args.poses;
+    if (!args.rest.empty()) inputs.push_back(args.rest);
+    StagedDirectory out(args.out, args.force, inputs);  // fails now, not after the fit, if --out is unusable
+
+    auto t = std::chrono::steady_clock::now();
+    const Animation animation = io::read_animation(args.rest, args.poses);
+    const double seconds_read = seconds_since(t);
+    const int n = animation.num_vertices(), P = animation.num_poses();
+    if (!common.quiet)
+      std::fprintf(stderr, "[read             ] %d vertices, %d faces, %d poses, %d handles %20.2f s\n", n,
+                   static_cast<int>(animation.faces.rows()), P, args.options.handles, seconds_read);
+
+    const FitResult result = fit(animation, args.options, make_progress(common.quiet));
+    const Rig& rig = result.rig;
+
+    t = std::chrono::steady_clock::now();
+    const int H = rig.num_handles();
+    io::write_npy(out.file("weights.npy"), {n, H}, Eigen::MatrixXd(rig.weights.transpose()).data());  // row-major
+    io::write_npy(out.file("transforms.npy"), {P, H, 3, 4}, transforms_pj34(rig).data());
+    io::write_skin_txt(out.file("skin.txt"), rig,
+                       {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
+                        "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
+                        "E_RMS: " + std::to_string(result.metrics.e_rms)});
+    if (args.write_poses) {
+      const Eigen::MatrixXd poses = skin(animation.rest, rig);
+      fs::create_directory(out.file("poses"));
+      for (int p = 0; p < P; ++p)
+        io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
+                      animation.faces);
+    }
+    const double seconds_write = seconds_since(t);
+
+    const FitOptions& o = args.options;
+    json report = {
+        {"hyperskin_version", HYPERSKIN_VERSION},
+        {"inputs",
+         {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
+          {"poses", args.poses},
+          {"vertices", n},
+          {"faces", animation.faces.rows()},
+          {"pose_count", P},
+          {"first_pose", animation.pose_names.front()},
+          {"last_pose", animation.pose_names.back()}}},
+        {"parameters",
+         {{"handles", o.handles},
+          {"threads", omp_get_max_threads()},
+          {"vertex_transforms",
+           {{"normal_weight", o.vertex_transforms.normal_weight},
+            {"isolated_neighbors", o.vertex_transforms.isolated_neighbors}}},
+          {"closest_flat",
+           {{"start_fraction", o.closest_flat.start_fraction},
+            {"start_trial_iterations", o.closest_flat.start_trial_iterations},
+            {"max_iterations", o.closest_flat.max_iterations},
+            {"relative_tolerance", o.closest_flat.relative_tolerance},
+            {"tolerance_window", o.closest_flat.tolerance_window},
+            {"weight_by_min_singular", o.closest_flat.weight_by_min_singular},
+            {"unweighted_finish", o.closest_flat.unweighted_finish},
+            {"normalize_columns", o.closest_flat.normalize_columns},
+            {"extrapolate", o.closest_flat.extrapolate}}},
+          {"simplex",
+           {{"max_sweeps", o.simplex.max_sweeps},
+            {"relative_tolerance", o.simplex.relative_tolerance},
+            {"working_set", o.simplex.working_set}}}}},
+        {"seconds",
+         {{"read", seconds_read},
+          {"vertex_transforms", result.seconds_vertex_transforms},
+          {"closest_flat", result.seconds_closest_flat},
+          {"simplex", result.seconds_simplex},
+          {"write", seconds_write},
+          {"total", seconds_since(started)}}},
+        {"closest_flat",
+         {{"iterations", result.flat_iterations},
+          {"start_fraction_used", result.start_fraction},
+          {"e_rms", result.flat_e_rms},
+          {"e_rms_history", result.flat_history}}},
+        {"simplex", {{"sweeps", result.simplex_sweeps}}},
+        {"stopped_early", result.stopped_early},
+        {"metrics", metrics_json(result.metrics, rig, n, P)}};
+    write_text(out.file("report.json"), report.dump(2) + "\n");
+    out.commit();
+    if (!common.quiet)
+      std::fprintf(stderr, "[done             ] E_RMS %.5g  KG %.4g  max %.3g·d  -> %s  (%.2f s total)\n",
+                   result.metrics.e_rms, result.metrics.kg_error, result.metrics.max_distance, args.out.c_str(),
+                   seconds_since(started));
+    return static_cast<int>(kOk);
+  });
+}
+
+int run_eval(const EvalArgs& args, const CommonArgs& common) {
+  return guarded([&] {
+    set_threads(common);
+    const Animation animation = io::read_animation(args.rest, args.poses);
+    const int n = animation.num_vertices(), P = animation.num_poses();
+    const std::string wpath = (fs::path(args.rig) / "weights.npy").string();
+    const std::string tpath = (fs::path(args.rig) / "transforms.npy").string();
+    const io::NpyArray w = io::read_npy(wpath), t = io::read_npy(tpath);
+    if (w.shape.size() != 2 || w.shape[0] != n)
+      throw Error(ErrorCode::InvalidInput, wpath + ": expected an N by H array with N = " + std::to_string(n));
+    const int H = static_cast<int>(w.shape[1]);
+    if (t.shape != std::vector<std::int64_t>{P, H, 3, 4})
+      throw Error(ErrorCode::InvalidInput, tpath + ": expected shape (" + std::to_string(P) + ", " +
+                                               std::to_string(H) + ", 3, 4) to match the poses and weights");
+    Rig rig;
+    rig.weights = Eigen::Map<const Eigen::Matrix<double, -1, -1, Eigen::RowMajor>>(w.data.data(), n, H);
+    rig.transforms.resize(12 * P, H);
+    for (int p = 0; p < P; ++p)
+      for (int j = 0; j < H; ++j)
+        for (int e = 0; e < 12; ++e) rig.transforms(12 * p + e, j) = t.data[(static_cast<size_t>(p) * H + j) * 12 + e];
+    const Metrics m = compare_animations(animation.rest, animation.poses, skin(animation.rest, rig));
+    const json j = metrics_json(m, rig, n, P);
+    if (args.json) {
+      std::printf("%s\n", j.dump(2).c_str());
+    } else {
+      const WeightStats ws = weight_stats(rig.weights);
+      std::printf("vertices %d  poses %d  handles %d\n", n, P, H);
+      std::printf("E_RMS            %.6g\n", m.e_rms);
+      std::printf("KG error         %.6g %%\n", m.kg_error);
+      std::printf("max distance     %.6g · diagonal\n", m.max_distance);
+      std::printf("mean distance    %.6g · diagonal\n", m.mean_distance);
+      std::printf("bpvf             %.6g\n", bits_per_vertex_frame(n, P, H));
+      std::printf("weights          min %.3g  max %.3g  |row sum − 1| ≤ %.3g  non-zeros/vertex %.2f (max %d)\n",
+                  ws.min, ws.max, ws.max_row_sum_error, ws.mean_nonzeros, ws.max_nonzeros);
+    }
+    return static_cast<int>(kOk);
+  });
+}
+
+int run_example(const ExampleArgs& args, const CommonArgs& common) {
+  return guarded([&] {
+    set_threads(common);
+    StagedDirectory out(args.out, args.force, {});
+    const SyntheticAnimation s = make_synthetic_animation(args.synthetic);
+    const Animation& a = s.animation;
+    io::write_obj(out.file("rest.obj"), a.rest, a.faces);
+    fs::create_directory(out.file("poses"));
+    for (int p = 0; p < a.num_poses(); ++p)
+      io::write_obj(out.file("poses/" + a.pose_names[p] + ".obj"), a.pose(p), a.faces);
+    out.commit();
+    if (!common.quiet)
+      std::fprintf(stderr, "wrote a synthetic tube: %d vertices, %d poses, made by %d bones, to %s/{rest.obj,poses/}\n",
+                   a.num_vertices(), a.num_poses(), args.synthetic.handles, args.out.c_str());
+    return static_cast<int>(kOk);
+  });
+}
+
+}  // namespace hyperskin::app

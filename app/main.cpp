@@ -1,0 +1,95 @@
+// hyperskin: inverse linear blend skinning from mesh animations (the command-line front end).
+// Parses arguments and hands over to commands.cpp; every default shown in --help comes from the options structs.
+#include <CLI/CLI.hpp>
+
+#include "commands.h"
+
+using namespace hyperskin;
+using namespace hyperskin::app;
+
+int main(int argc, char** argv) {
+  CLI::App cli{"hyperskin " HYPERSKIN_VERSION
+               ": inverse linear blend skinning (Hyperspectral Inverse Skinning, Liu et al. 2020).\n"
+               "Finds H handles, per-vertex weights and one 3x4 transform per handle per pose that reproduce a\n"
+               "mesh animation by linear blend skinning.\n\n"
+               "Exit codes: 0 ok, 2 bad option, 3 bad input file, 4 cannot read/write, 5 solver failure, 130 Ctrl-C."};
+  cli.require_subcommand(1);
+  CommonArgs common;
+  cli.add_option("--threads", common.threads, "Threads to use (0 = all cores)")->capture_default_str();
+  cli.add_flag("-q,--quiet", common.quiet, "No progress output on stderr");
+
+  // ---- fit
+  FitArgs fit;
+  CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
+  fit_cmd->add_option("poses", fit.poses, "Pose OBJ files, or directories of them (natural order: 2.obj < 10.obj)")
+      ->required();
+  fit_cmd->add_option("--rest", fit.rest, "Rest-pose OBJ (default: the first pose is the rest pose)");
+  fit_cmd->add_option("-H,--handles", fit.options.handles, "Number of handles H (≥ 1)")->required();
+  fit_cmd->add_option("-o,--out", fit.out,
+                      "Output directory: weights.npy (N x H), transforms.npy (P x H x 3 x 4), skin.txt, report.json")
+      ->required();
+  fit_cmd->add_flag("--write-poses", fit.write_poses, "Also write the reconstructed poses to OUT/poses/*.obj");
+  fit_cmd->add_flag("--force", fit.force, "Replace --out if it exists and is not empty");
+  auto& vt = fit.options.vertex_transforms;
+  fit_cmd->add_option("--normal-weight", vt.normal_weight,
+                      "Step 1: weight of the virtual points along the normal (0 = plain one-ring, as the authors)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  fit_cmd->add_option("--isolated-neighbors", vt.isolated_neighbors, "Step 1: neighbours of vertices in no face")
+      ->capture_default_str()->check(CLI::Range(3, 64));
+  auto& cf = fit.options.closest_flat;
+  fit_cmd->add_option("--start-fraction", cf.start_fraction,
+                      "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several, keep the best)")
+      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  fit_cmd->add_option("--start-trials", cf.start_trial_iterations,
+                      "Step 2: iterations run from each candidate start")
+      ->capture_default_str()->check(CLI::Range(0, 100));
+  fit_cmd->add_option("--flat-max-iters", cf.max_iterations, "Step 2: most iterations")
+      ->capture_default_str()->check(CLI::Range(0, 100000));
+  fit_cmd->add_option("--flat-tol", cf.relative_tolerance,
+                      "Step 2: stop when the energy falls by less than this fraction over --flat-window iterations")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  fit_cmd->add_option("--flat-window", cf.tolerance_window, "Step 2: see --flat-tol")
+      ->capture_default_str()->check(CLI::Range(1, 100));
+  fit_cmd->add_flag("--ssv-weight", cf.weight_by_min_singular,
+                    "Step 2: weight vertices by the smallest singular value of their system (the authors' default)");
+  fit_cmd->add_flag("!--no-unweighted-finish", cf.unweighted_finish,
+                    "Step 2: stop after the weighted phase (the authors' energy) instead of finishing unweighted");
+  fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate, "Step 2: plain alternation, no extrapolated steps");
+  fit_cmd->add_flag("!--no-normalize", cf.normalize_columns,
+                    "Step 2: do not re-normalise the flat's points after each global step");
+  auto& sx = fit.options.simplex;
+  fit_cmd->add_option("--simplex-max-sweeps", sx.max_sweeps, "Step 3: most sweeps of the row LPs")
+      ->capture_default_str()->check(CLI::Range(0, 100000));
+  fit_cmd->add_option("--simplex-tol", sx.relative_tolerance,
+                      "Step 3: stop when a sweep shrinks the volume by less than this fraction")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+
+  // ---- eval
+  EvalArgs eval;
+  CLI::App* eval_cmd = cli.add_subcommand("eval", "Measure a rig (weights.npy, transforms.npy) against an animation");
+  eval_cmd->add_option("poses", eval.poses, "Pose OBJ files or directories")->required();
+  eval_cmd->add_option("--rest", eval.rest, "Rest-pose OBJ (default: the first pose)");
+  eval_cmd->add_option("--rig", eval.rig, "Directory written by 'hyperskin fit'")->required();
+  eval_cmd->add_flag("--json", eval.json, "Print the metrics as JSON");
+
+  // ---- example
+  ExampleArgs example;
+  CLI::App* ex_cmd = cli.add_subcommand("example", "Write a built-in synthetic animation (a tube bent by bones)");
+  ex_cmd->add_option("out", example.out, "Directory for rest.obj and poses/*.obj")->required();
+  ex_cmd->add_option("--bones", example.synthetic.handles, "Bones that deform the tube")
+      ->capture_default_str()->check(CLI::Range(1, 64));
+  ex_cmd->add_option("--poses", example.synthetic.poses, "Poses")->capture_default_str()->check(CLI::Range(1, 10000));
+  ex_cmd->add_option("--noise", example.synthetic.noise, "Gaussian noise on the poses (tube lengths)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  ex_cmd->add_flag("--force", example.force, "Replace OUT if it exists and is not empty");
+
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = cli.exit(e);
+    return code == 0 ? kOk : kUsage;
+  }
+  if (fit_cmd->parsed()) return run_fit(fit, common);
+  if (eval_cmd->parsed()) return run_eval(eval, common);
+  return run_example(example, common);
+}

@@ -1,0 +1,12 @@
+# Every third-party dependency, found once. All come from Debian packages (scripts/install-deps.sh).
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CLP REQUIRED IMPORTED_TARGET clp)
+if(HYPERSKIN_BUILD_APP OR HYPERSKIN_BUILD_TESTS OR HYPERSKIN_BUILD_BENCH)
+  find_package(CLI11 REQUIRED)
+  find_package(nlohmann_json 3.10 REQUIRED)
+endif()
+if(HYPERSKIN_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+endif()

@@ -1,0 +1,72 @@
+#pragma once
+/// @file closest_flat.h
+/// Step 2 of the method: the (H−1)-dimensional flat in R^{12P} closest to every vertex's 3P-dimensional flat of
+/// transforms that map its rest position to its deformed positions.
+///
+/// The flat is the affine hull of H points, the columns of W (12P by H). A vertex with affine coordinates z_i
+/// (1ᵀz_i = 1) on the flat has transform W z_i, and the energy is the skinning error with unconstrained weights:
+///   E(W, z) = Σ_i ω_i |V̄_i W z_i − v'_i|²,   V̄_i = I_{3P} ⊗ v̄_iᵀ  (3P by 12P),   v'_i ∈ R^{3P}.
+/// It is minimised by alternating the exact local step (every z_i by a KKT solve) and the exact global step (W from
+/// one 4H by 4H system with 3P right-hand sides), as in the paper, with an extrapolation that accepts a longer step
+/// along the global step's direction whenever it lowers the energy.
+
+#include <hyperskin/progress.h>
+#include <hyperskin/types.h>
+
+namespace hyperskin {
+
+struct ClosestFlatOptions {
+  /// Fraction of vertices (those with the lowest Step-1 residual) whose transforms seed the PCA start. 0 = automatic:
+  /// several fractions are tried and the start with the lowest energy after a few iterations is kept. Range [0, 1].
+  double start_fraction = 0.0;
+  /// Iterations run from each candidate start in the automatic choice. Range [0, 100].
+  int start_trial_iterations = 4;
+  /// Most local/global iterations. Range [0, 100000].
+  int max_iterations = 300;
+  /// Stop when the energy falls by less than this fraction of itself over `tolerance_window` iterations (the default
+  /// stops once an iteration gains less than about 0.2 %).
+  double relative_tolerance = 2e-2;
+  int tolerance_window = 10;  ///< see relative_tolerance. Range [1, 100].
+  /// Weight each vertex by the smallest singular value of its H by H matrix Q_i = A_iᵀA_i (the authors' ssv:weighted
+  /// strategy), so that poorly determined vertices count less while the flat is far off. Off by default: measured on
+  /// horse-gallop H=30 (E_RMS 0.105 unweighted vs 0.115 weighted after 150 iterations) and cat-poses H=25 (0.098 vs
+  /// 0.130 after 100), the plain energy converges faster to a lower error.
+  bool weight_by_min_singular = false;
+  /// With weight_by_min_singular: after the weighted iteration converges, continue with ω_i = 1 (the true
+  /// reconstruction error) until it converges too.
+  bool unweighted_finish = true;
+  /// Re-normalise W's columns to unit distance from their centroid after every global step (keeps it conditioned).
+  bool normalize_columns = true;
+  /// Try a longer step W_old + s·(W_new − W_old) (s > 1, adapted) after every global step; keep it if it lowers the
+  /// energy. Same fixed points as the plain alternation, many fewer iterations.
+  bool extrapolate = true;
+};
+
+struct ClosestFlatResult {
+  Eigen::MatrixXd flat;    ///< 12P by H: W, the H points whose affine hull is the flat
+  Eigen::MatrixXd coords;  ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
+  double squared_error = 0;         ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
+  int iterations = 0;               ///< local/global iterations run (after the start)
+  double start_fraction = 0;        ///< the start fraction used
+  std::vector<double> history;      ///< unweighted squared error after each iteration
+  bool stopped_early = false;       ///< the progress callback asked to stop
+};
+
+/// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
+/// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
+/// @param[in] vertex_transforms   Step 1's 12P by N transforms and N residuals
+/// @param[in] handles             H ≥ 1
+/// @param[in] progress            optional; receives one event per iteration (error = E_RMS)
+ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                                   const Eigen::VectorXd& vertex_errors, int handles,
+                                   const ClosestFlatOptions& options = {}, const ProgressCallback& progress = {});
+
+/// The local step alone: every vertex's optimal affine coordinates on the flat W and its squared error.
+/// @param[in]  animation  N vertices, P poses
+/// @param[in]  flat       12P by H
+/// @param[out] coords     H by N
+/// @param[out] errors     N squared errors |V̄_i W z_i − v'_i|²
+void project_onto_flat(const Animation& animation, const Eigen::MatrixXd& flat, Eigen::MatrixXd& coords,
+                       Eigen::VectorXd& errors);
+
+}  // namespace hyperskin

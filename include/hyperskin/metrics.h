@@ -1,0 +1,39 @@
+#pragma once
+/// @file metrics.h
+/// Error measures of a reconstruction (as ../shared/data/README.md defines them) and rig statistics.
+
+#include <hyperskin/types.h>
+
+namespace hyperskin {
+
+struct Metrics {
+  /// E_RMS = 1000 · |A − A'|_F / sqrt(3·N·P) / (d/2), d = the rest pose's bounding-box diagonal.
+  double e_rms = 0;
+  /// Karni–Gotsman error 100 · |A − A'|_F / |A − Ā|_F, Ā = every vertex replaced by its pose's centroid.
+  double kg_error = 0;
+  double max_distance = 0;   ///< the largest per-vertex, per-pose distance |a − a'|, divided by d
+  double mean_distance = 0;  ///< the mean per-vertex, per-pose distance, divided by d
+  double diagonal = 0;       ///< d
+};
+
+/// @param[in] rest           N by 3 rest positions (for the diagonal)
+/// @param[in] poses          3P by N input positions
+/// @param[in] reconstructed  3P by N reconstructed positions
+Metrics compare_animations(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
+                           const Eigen::MatrixXd& reconstructed);
+
+struct WeightStats {
+  double min = 0, max = 0;          ///< smallest and largest weight
+  double max_row_sum_error = 0;     ///< max_i |Σ_j W(i,j) − 1|
+  double mean_nonzeros = 0;         ///< mean count per vertex of weights > 1e-5
+  int max_nonzeros = 0;             ///< largest count per vertex of weights > 1e-5
+  double mean_above_tenth = 0;      ///< mean count per vertex of weights > 0.1
+};
+
+/// @param[in] weights  N by H
+WeightStats weight_stats(const Eigen::MatrixXd& weights);
+
+/// Bits per vertex per frame of a dense rig stored as 32-bit floats: 32·12·H/N + 32·H/P (the authors' amortised bpvf).
+double bits_per_vertex_frame(int vertices, int poses, int handles);
+
+}  // namespace hyperskin

@@ -1,0 +1,54 @@
+#pragma once
+/// @file simplex.h
+/// Step 3 of the method: the minimum-volume simplex enclosing the vertices' points on the flat. Its corners are the
+/// handles, the points' barycentric coordinates the weights (≥ 0, summing to 1).
+///
+/// Solver: the cyclic row-wise linear programs of Chan, Chi, Huang, Ma (IEEE TSP 2009, "MVES"): with the simplex
+/// written as barycentric map w = X [u; 1], |det X| is linear in each row of X, so maximising it over one row with
+/// the others fixed is a linear program with d + 1 unknowns and one two-sided constraint per point. Each LP runs on a
+/// small working set of the points nearest the facets it moves (cutting planes: a point violated by the LP's answer
+/// joins the set and the LP is re-solved), so the cost grows with N only through O(N·d) feasibility checks.
+/// The LPs are solved with COIN-OR Clp.
+
+#include <hyperskin/progress.h>
+#include <hyperskin/types.h>
+
+namespace hyperskin {
+
+struct SimplexOptions {
+  /// Most sweeps over all rows. The error does not depend on it (any enclosing simplex reproduces the flat); more
+  /// sweeps only shrink the simplex, i.e. make the weights sparser. Range [0, 100000].
+  int max_sweeps = 10;
+  /// Stop when a sweep shrinks the volume by less than this fraction. Range (0, 1).
+  double relative_tolerance = 1e-3;
+  /// Points per facet in the initial working set of each LP (the nearest to the facet). Range [1, N].
+  int working_set = 64;
+  /// Most joint steps after the sweeps: sequential LPs over all facets at once, which escape the points where the
+  /// two-facet row LPs stall. 0 = none. Range [0, 100000].
+  int joint_steps = 50;
+};
+
+struct SimplexResult {
+  Eigen::MatrixXd corners;  ///< d by (d+1): the simplex corners
+  Eigen::MatrixXd weights;  ///< N by (d+1): barycentric coordinates of the points (≥ 0, rows sum to 1)
+  int sweeps = 0;           ///< sweeps run
+  int joint_steps = 0;      ///< joint steps accepted
+  double initial_volume_ratio = 1;  ///< volume of the final simplex / volume of the starting simplex
+};
+
+/// Minimum-volume simplex enclosing the points.
+/// @param[in] points  d by N, d ≥ 1, the points must span R^d (affinely)
+/// @throws Error(InvalidInput) if the points do not span R^d.
+SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOptions& options = {},
+                                 const ProgressCallback& progress = {});
+
+/// Step 3 on the result of Step 2: the handles and weights of the minimum-volume simplex around the vertices'
+/// affine coordinates on the flat.
+/// @param[in] flat    12P by H: the flat's H points (columns)
+/// @param[in] coords  H by N: the vertices' affine coordinates (columns sum to 1)
+/// @return Rig with N by H weights and 12P by H transforms. Where the points span fewer than H − 1 dimensions the
+///         spare handles get zero weight everywhere.
+Rig simplex_rig(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& coords, const SimplexOptions& options = {},
+                const ProgressCallback& progress = {});
+
+}  // namespace hyperskin

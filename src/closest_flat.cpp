@@ -1,0 +1,335 @@
+#include <hyperskin/closest_flat.h>
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <random>
+
+#include "detail/parallel.h"
+
+namespace hyperskin {
+namespace {
+
+constexpr int kBlock = 256;  // vertices per parallel block (fixed, so results do not depend on the thread count)
+
+/// Top `rank` principal directions (12P by rank, orthonormal columns) of the columns of `data` (12P by n, already
+/// centred), by randomized subspace iteration (Halko, Martinsson, Tropp 2011) with a fixed seed.
+Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank) {
+  const int dim = static_cast<int>(data.rows()), n = static_cast<int>(data.cols());
+  const int width = std::min({rank + 10, dim, n});
+  std::mt19937 rng(12345);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd omega(n, width);
+  for (int k = 0; k < omega.size(); ++k) omega.data()[k] = gauss(rng);
+  // Y = data · omega, computed in fixed row blocks; then alternate Y ← data · (dataᵀ · Y) with re-orthonormalisation.
+  auto times_data = [&](const Eigen::MatrixXd& x) {  // data (dim by n) · x (n by w)
+    Eigen::MatrixXd y(dim, x.cols());
+    detail::parallel_blocks(dim, 64, [&](int b, int e) { y.middleRows(b, e - b).noalias() = data.middleRows(b, e - b) * x; });
+    return y;
+  };
+  auto times_data_t = [&](const Eigen::MatrixXd& y) {  // dataᵀ (n by dim) · y (dim by w)
+    Eigen::MatrixXd x(n, y.cols());
+    detail::parallel_blocks(n, kBlock, [&](int b, int e) {
+      x.middleRows(b, e - b).noalias() = data.middleCols(b, e - b).transpose() * y;
+    });
+    return x;
+  };
+  auto orthonormal = [](const Eigen::MatrixXd& y) {
+    Eigen::HouseholderQR<Eigen::MatrixXd> qr(y);
+    return Eigen::MatrixXd(qr.householderQ() * Eigen::MatrixXd::Identity(y.rows(), y.cols()));
+  };
+  Eigen::MatrixXd basis = orthonormal(times_data(omega));
+  for (int it = 0; it < 4; ++it) basis = orthonormal(times_data(times_data_t(basis)));
+  // Rayleigh–Ritz: the small matrix basisᵀ·data·dataᵀ·basis gives the directions within the basis.
+  const Eigen::MatrixXd projected = times_data_t(basis);  // n by width
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(projected.transpose() * projected);
+  const Eigen::MatrixXd rotated = basis * eig.eigenvectors().rowwise().reverse();  // largest first
+  return rotated.leftCols(std::min(rank, width));
+}
+
+/// The solver: everything that is reused across iterations is precomputed in the constructor.
+class FlatSolver {
+ public:
+  FlatSolver(const Animation& animation, int handles)
+      : poses_(animation.poses), n_(animation.num_vertices()), rows_(3 * animation.num_poses()), h_(handles) {
+    vbar_.resize(4, n_);
+    vbar_.topRows(3) = animation.rest.transpose();
+    vbar_.row(3).setOnes();
+    target_norms_ = poses_.colwise().squaredNorm().transpose();
+  }
+
+  /// What one local step yields for a flat.
+  struct State {
+    Eigen::MatrixXd flat;    // 12P by H, normalised
+    Eigen::MatrixXd coords;  // H by N
+    Eigen::VectorXd errors;  // N unweighted squared errors
+    Eigen::VectorXd omega;   // N vertex weights of the global step
+    double objective = 0;    // Σ ω f / Σ ω
+    double error = 0;        // Σ f
+  };
+
+  /// Local step: optimal z_i of every vertex for `flat`, its squared error and (if weighted) ω_i = λ_min(Q_i).
+  State evaluate(const Eigen::MatrixXd& flat, bool weighted) const {
+    State s;
+    s.flat = flat;
+    s.coords.resize(h_, n_);
+    s.errors.resize(n_);
+    s.omega.setOnes(n_);
+    local_step(flat, weighted, s.coords, s.errors, s.omega);
+    s.error = s.errors.sum();
+    s.objective = s.omega.dot(s.errors) / std::max(s.omega.sum(), 1e-300);
+    return s;
+  }
+
+  /// Global step: the W minimising Σ ω_i |V̄_i W z_i − v'_i|² for fixed z (not normalised).
+  Eigen::MatrixXd global_step(const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) const {
+    const int m = 4 * h_;
+    struct Sums {
+      Eigen::MatrixXd lhs, rhs;
+      Sums& operator+=(const Sums& o) {
+        lhs += o.lhs;
+        rhs += o.rhs;
+        return *this;
+      }
+    };
+    // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ z_i (4H): the normal equations of all 3P blocks.
+    Sums sums = detail::parallel_block_sum<Sums>(
+        n_, kBlock, [&] { return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows_)}; },
+        [&](int b, int e, Sums& out) {
+          Eigen::MatrixXd k(m, e - b), kw(m, e - b);
+          for (int i = b; i < e; ++i)
+            for (int a = 0; a < 4; ++a) k.block(a * h_, i - b, h_, 1) = vbar_(a, i) * coords.col(i);
+          kw = k * omega.segment(b, e - b).asDiagonal();
+          out.lhs.noalias() += kw * k.transpose();
+          out.rhs.noalias() += kw * poses_.middleCols(b, e - b).transpose();
+        });
+    const double ridge = 1e-13 * sums.lhs.trace() / m + 1e-300;
+    sums.lhs.diagonal().array() += ridge;
+    const Eigen::MatrixXd x = sums.lhs.llt().solve(sums.rhs);  // 4H by 3P
+    Eigen::MatrixXd flat(4 * rows_, h_);
+    for (int r = 0; r < rows_; ++r)
+      for (int a = 0; a < 4; ++a) flat.row(4 * r + a) = x.block(a * h_, r, h_, 1).transpose();
+    return flat;
+  }
+
+  /// Moves every column to unit distance from the columns' centroid (same affine hull, better conditioning).
+  static void normalize(Eigen::MatrixXd& flat) {
+    if (flat.cols() < 2) return;
+    const Eigen::VectorXd centroid = flat.rowwise().mean();
+    for (int j = 0; j < flat.cols(); ++j) {
+      const double len = (flat.col(j) - centroid).norm();
+      if (len > 0) flat.col(j) = centroid + (flat.col(j) - centroid) / len;
+    }
+  }
+
+  double target_energy() const { return target_norms_.sum(); }
+
+ private:
+  void local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::MatrixXd& coords, Eigen::VectorXd& errors,
+                  Eigen::VectorXd& omega) const {
+    const int H = h_;
+    // W^(a): the rows 4r + a of W (3P by H). A_i = Σ_a v̄_a W^(a), so Q_i = A_iᵀA_i = Σ_ab v̄_a v̄_b W^(a)ᵀW^(b)
+    // comes from 10 precomputed H by H matrices instead of 3P outer products.
+    std::array<Eigen::MatrixXd, 4> wa;
+    for (int a = 0; a < 4; ++a) {
+      wa[a].resize(rows_, H);
+      for (int r = 0; r < rows_; ++r) wa[a].row(r) = flat.row(4 * r + a);
+    }
+    std::array<Eigen::MatrixXd, 10> gram;
+    std::array<std::pair<int, int>, 10> pairs;
+    int t = 0;
+    for (int a = 0; a < 4; ++a)
+      for (int b = a; b < 4; ++b, ++t) {
+        pairs[t] = {a, b};
+        const Eigen::MatrixXd g = wa[a].transpose() * wa[b];
+        gram[t] = a == b ? g : Eigen::MatrixXd(g + g.transpose());
+      }
+    Eigen::MatrixXd wcat(rows_, 4 * H);
+    for (int a = 0; a < 4; ++a) wcat.middleCols(a * H, H) = wa[a];
+
+    detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
+      // ℓ_i = A_iᵀ v'_i = Σ_a v̄_a W^(a)ᵀ v'_i: one product for the whole block.
+      const Eigen::MatrixXd projections = wcat.transpose() * poses_.middleCols(b, e - b);  // 4H by block
+      Eigen::MatrixXd q(H, H), qinv(H, H);
+      Eigen::VectorXd l(H), u(H), v(H), z(H), qz(H);
+      const Eigen::VectorXd ones = Eigen::VectorXd::Ones(H);
+      Eigen::LLT<Eigen::MatrixXd> llt(H);
+      Eigen::VectorXd probe(H);  // a fixed start vector for the inverse iteration, not orthogonal to anything special
+      for (int k = 0; k < H; ++k) probe(k) = 1.0 + 0.5 * std::sin(1.7 * k + 0.3);
+      probe.normalize();
+      for (int i = b; i < e; ++i) {
+        q.setZero();
+        for (int k = 0; k < 10; ++k) q += (vbar_(pairs[k].first, i) * vbar_(pairs[k].second, i)) * gram[k];
+        l.setZero();
+        for (int a = 0; a < 4; ++a) l += vbar_(a, i) * projections.block(a * H, i - b, H, 1);
+        // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex
+        // that the flat cannot tell apart) solvable; it picks the minimum-norm-like answer there.
+        const double ridge = 1e-12 * q.trace() / H + 1e-300;
+        q.diagonal().array() += ridge;
+        llt.compute(q);
+        // The explicit inverse (one blocked solve) makes everything below cheap matrix-vector products.
+        qinv.setIdentity();
+        llt.matrixL().solveInPlace(qinv);
+        llt.matrixU().solveInPlace(qinv);
+        if (weighted) {
+          // ω_i = λ_min(Q_i) by power iteration on Q_i⁻¹ (a weight needs no more precision, and a full eigenvalue
+          // solve per vertex would cost more than the rest of the iteration).
+          u = probe;
+          for (int it = 0; it < 8; ++it) {
+            v.noalias() = qinv * u;
+            u = v / v.norm();
+          }
+          v.noalias() = qinv * u;
+          omega(i) = std::max(1.0 / v.norm() - ridge, 0.0);
+        }
+        u.noalias() = qinv * l;
+        v = qinv.rowwise().sum();
+        const double lambda = (u.sum() - 1.0) / v.sum();
+        z = u - lambda * v;
+        q.diagonal().array() -= ridge;
+        coords.col(i) = z;
+        qz.noalias() = q * z;
+        errors(i) = std::max(z.dot(qz) - 2.0 * l.dot(z) + target_norms_(i), 0.0);
+      }
+    });
+  }
+
+  const Eigen::MatrixXd& poses_;  // 3P by N
+  int n_, rows_, h_;              // N, 3P, H
+  Eigen::MatrixXd vbar_;          // 4 by N homogeneous rest positions
+  Eigen::VectorXd target_norms_;  // N: |v'_i|²
+};
+
+/// The PCA start from the `count` vertices with the lowest Step-1 residual.
+Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<int>& order, int count, int handles) {
+  Eigen::MatrixXd kept(transforms.rows(), count);
+  for (int k = 0; k < count; ++k) kept.col(k) = transforms.col(order[k]);
+  const Eigen::VectorXd mean = kept.rowwise().mean();
+  kept.colwise() -= mean;
+  Eigen::MatrixXd flat = mean.replicate(1, handles);
+  if (handles > 1) {
+    const Eigen::MatrixXd dirs = principal_directions(kept, handles - 1);
+    for (int j = 0; j < dirs.cols(); ++j) flat.col(j + 1) += dirs.col(j);
+  }
+  return flat;
+}
+
+}  // namespace
+
+void project_onto_flat(const Animation& animation, const Eigen::MatrixXd& flat, Eigen::MatrixXd& coords,
+                       Eigen::VectorXd& errors) {
+  FlatSolver solver(animation, static_cast<int>(flat.cols()));
+  FlatSolver::State s = solver.evaluate(flat, false);
+  coords = std::move(s.coords);
+  errors = std::move(s.errors);
+}
+
+ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                                   const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
+                                   const ProgressCallback& progress) {
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  if (handles < 1) throw Error(ErrorCode::InvalidArgument, "the number of handles must be at least 1");
+  if (vertex_transforms.rows() != 12 * P || vertex_transforms.cols() != n || vertex_errors.size() != n)
+    throw Error(ErrorCode::InvalidArgument, "vertex transforms do not match the animation");
+  if (options.start_fraction < 0 || options.start_fraction > 1)
+    throw Error(ErrorCode::InvalidArgument, "start_fraction must be in [0, 1]");
+
+  const auto started = std::chrono::steady_clock::now();
+  auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(); };
+  const double diag = (animation.rest.colwise().maxCoeff() - animation.rest.colwise().minCoeff()).norm();
+  auto e_rms = [&](double squared) { return 1000.0 * std::sqrt(squared / (3.0 * n * P)) * 2.0 / diag; };
+
+  FlatSolver solver(animation, handles);
+  ClosestFlatResult result;
+  bool stop = false;
+  auto report = [&](const std::string& message, int iteration, double squared) {
+    if (progress && !progress(Progress{"closest_flat", message, iteration, e_rms(squared), seconds()})) stop = true;
+  };
+
+  // Vertices by increasing Step-1 residual.
+  std::vector<int> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return vertex_errors(a) < vertex_errors(b); });
+
+  // One iteration: global step, optionally extrapolated, then the local step at the new flat.
+  double step = 2.0;
+  auto iterate = [&](const FlatSolver::State& s, bool weighted) {
+    const Eigen::MatrixXd next = solver.global_step(s.coords, s.omega);
+    if (options.extrapolate) {
+      Eigen::MatrixXd longer = s.flat + step * (next - s.flat);
+      if (options.normalize_columns) FlatSolver::normalize(longer);
+      FlatSolver::State tried = solver.evaluate(longer, weighted);
+      if (tried.objective < s.objective) {
+        step = std::min(step * 1.5, 64.0);
+        return tried;
+      }
+      step = std::max(step / 2, 1.5);
+    }
+    Eigen::MatrixXd plain = next;
+    if (options.normalize_columns) FlatSolver::normalize(plain);
+    return solver.evaluate(plain, weighted);
+  };
+
+  // Start: PCA of the best-fitted fraction of the vertices; automatic = the best of several after a few iterations.
+  std::vector<double> fractions = {options.start_fraction};
+  if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
+  FlatSolver::State best;
+  double best_fraction = 0;
+  for (double fraction : fractions) {
+    const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
+    FlatSolver::State s = solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
+    step = 2.0;
+    const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
+    for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular);
+    report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices",
+           -1, s.error);
+    if (best.flat.size() == 0 || s.error < best.error) {
+      best = std::move(s);
+      best_fraction = fraction;
+    }
+  }
+  result.start_fraction = best_fraction;
+
+  // The main iteration: weighted phase (if enabled), then the unweighted phase, each until it stalls.
+  FlatSolver::State current = std::move(best);
+  FlatSolver::State best_unweighted = current;
+  // An exact fit: below this the energy is rounding noise (the local step evaluates it as zᵀQz − 2ℓᵀz + |v'|²).
+  const double floor = 1e-15 * solver.target_energy();
+  std::vector<bool> phases;
+  if (options.weight_by_min_singular) phases.push_back(true);
+  if (!options.weight_by_min_singular || options.unweighted_finish) phases.push_back(false);
+  int iteration = 0;
+  for (bool weighted : phases) {
+    if (!weighted && current.omega.minCoeff() != 1.0) current = solver.evaluate(current.flat, false);
+    std::vector<double> objectives = {current.objective};
+    step = 2.0;
+    while (iteration < options.max_iterations && !stop && current.error > floor) {
+      current = iterate(current, weighted);
+      ++iteration;
+      objectives.push_back(current.objective);
+      result.history.push_back(current.error);
+      if (current.error < best_unweighted.error) best_unweighted = current;
+      const std::string phase = options.weight_by_min_singular ? (weighted ? "weighted " : "unweighted ") : "";
+      report(phase + "iteration " + std::to_string(iteration), iteration, current.error);
+      const int k = static_cast<int>(objectives.size()) - 1;
+      if (k >= options.tolerance_window &&
+          objectives[k - options.tolerance_window] - objectives[k] < options.relative_tolerance * objectives[k])
+        break;
+    }
+  }
+  result.stopped_early = stop;
+  result.iterations = iteration;
+
+  // The flat with the lowest plain error seen, with every vertex projected onto it.
+  FlatSolver::State final_state = solver.evaluate(best_unweighted.flat, false);
+  result.flat = std::move(final_state.flat);
+  result.coords = std::move(final_state.coords);
+  result.squared_error = final_state.error;
+  return result;
+}
+
+}  // namespace hyperskin

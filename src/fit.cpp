@@ -1,0 +1,91 @@
+#include <hyperskin/fit.h>
+#include <hyperskin/skinning.h>
+
+#include <chrono>
+#include <cmath>
+
+namespace hyperskin {
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+/// Maps 12P transforms fitted in normalised coordinates u = (x − c)/s back to the input's units:
+/// T(x) = s·T_n((x − c)/s) + c, i.e. linear part L unchanged and translation t' = s·t + c − L·c.
+void denormalize_transforms(Eigen::MatrixXd& transforms, const Eigen::Vector3d& centre, double scale) {
+  const int P = static_cast<int>(transforms.rows() / 12);
+  for (int j = 0; j < transforms.cols(); ++j)
+    for (int p = 0; p < P; ++p)
+      for (int k = 0; k < 3; ++k) {
+        double* row = &transforms(12 * p + 4 * k, j);
+        row[3] = scale * row[3] + centre(k) - (row[0] * centre(0) + row[1] * centre(1) + row[2] * centre(2));
+      }
+}
+
+}  // namespace
+
+FitResult fit(const Animation& animation, const FitOptions& options, const ProgressCallback& progress) {
+  const int n = animation.num_vertices(), P = animation.num_poses(), H = options.handles;
+  if (n == 0) throw Error(ErrorCode::InvalidInput, "the animation has no vertices");
+  if (P == 0) throw Error(ErrorCode::InvalidInput, "the animation has no poses");
+  if (animation.rest.cols() != 3 || animation.poses.cols() != n || animation.poses.rows() != 3 * P)
+    throw Error(ErrorCode::InvalidInput, "the rest pose and the poses have different vertex counts");
+  if (H < 1) throw Error(ErrorCode::InvalidArgument, "--handles must be at least 1 (got " + std::to_string(H) + ")");
+  if (H > n)
+    throw Error(ErrorCode::InvalidArgument,
+                "--handles " + std::to_string(H) + " is more than the " + std::to_string(n) + " vertices");
+  if (!animation.rest.allFinite() || !animation.poses.allFinite())
+    throw Error(ErrorCode::InvalidInput, "the animation has NaN or infinite coordinates");
+
+  bool stop = false;
+  auto relay = [&](const Progress& event) {
+    if (progress && !progress(event)) stop = true;
+    return !stop;
+  };
+
+  // Normalise: centre on the rest bounding box, unit diagonal.
+  const Eigen::Vector3d lo = animation.rest.colwise().minCoeff(), hi = animation.rest.colwise().maxCoeff();
+  const Eigen::Vector3d centre = (lo + hi) / 2;
+  const double diag = (hi - lo).norm();
+  const double scale = diag > 0 ? diag : 1.0;
+  Animation unit;
+  unit.rest = (animation.rest.rowwise() - centre.transpose()) / scale;
+  unit.faces = animation.faces;
+  unit.poses = (animation.poses - centre.replicate(P, n)) / scale;
+
+  FitResult result;
+  auto t = std::chrono::steady_clock::now();
+  const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms);
+  result.seconds_vertex_transforms = seconds_since(t);
+  relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms});
+
+  t = std::chrono::steady_clock::now();
+  const ClosestFlatResult step2 =
+      fit_closest_flat(unit, step1.transforms, step1.errors, H, options.closest_flat, relay);
+  result.seconds_closest_flat = seconds_since(t);
+  result.flat_iterations = step2.iterations;
+  result.start_fraction = step2.start_fraction;
+  auto e_rms = [&](double squared) { return 1000.0 * std::sqrt(squared / (3.0 * n * P)) * 2.0; };  // unit diagonal
+  for (double h : step2.history) result.flat_history.push_back(e_rms(h));
+  result.flat_e_rms = e_rms(step2.squared_error);
+  relay(Progress{"closest_flat", "flat fitted", step2.iterations, result.flat_e_rms, result.seconds_closest_flat});
+
+  t = std::chrono::steady_clock::now();
+  int sweeps = 0;
+  auto count_sweeps = [&](const Progress& event) {
+    sweeps = std::max(sweeps, event.iteration);
+    return relay(event);
+  };
+  result.rig = simplex_rig(step2.flat, step2.coords, options.simplex, count_sweeps);
+  result.simplex_sweeps = sweeps;
+  result.seconds_simplex = seconds_since(t);
+  result.stopped_early = stop || step2.stopped_early;
+
+  denormalize_transforms(result.rig.transforms, centre, scale);
+  result.metrics = compare_animations(animation.rest, animation.poses, skin(animation.rest, result.rig));
+  relay(Progress{"simplex", "simplex found", sweeps, result.metrics.e_rms, result.seconds_simplex});
+  return result;
+}
+
+}  // namespace hyperskin

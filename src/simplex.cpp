@@ -1,0 +1,336 @@
+#include <hyperskin/simplex.h>
+
+#include <ClpSimplex.hpp>
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+
+namespace hyperskin {
+namespace {
+
+/// Moves every facet of the simplex X out just far enough that all points are inside:
+/// X ← (X + δ e_lastᵀ) / (1 + Σδ) with δ_j = max(0, −min_i w_ij). Keeps 1ᵀX = e_lastᵀ.
+/// @param[in,out] x    (d+1) by (d+1) barycentric map
+/// @param[in]     hom  (d+1) by N homogeneous points [u; 1]
+void enclose(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom) {
+  const Eigen::VectorXd lowest = (x * hom).rowwise().minCoeff();
+  const Eigen::VectorXd delta = (-lowest).cwiseMax(0.0);
+  if (delta.maxCoeff() <= 0) return;
+  x.col(x.cols() - 1) += delta;
+  x /= 1.0 + delta.sum();
+}
+
+/// Start: the successive projection algorithm picks d+1 extreme points; their simplex, grown to enclose every point.
+Eigen::MatrixXd initial_simplex(const Eigen::MatrixXd& hom) {
+  const int m = static_cast<int>(hom.rows());
+  Eigen::MatrixXd residual = hom;
+  Eigen::MatrixXd corners(m, m);
+  for (int k = 0; k < m; ++k) {
+    Eigen::Index best;
+    residual.colwise().squaredNorm().maxCoeff(&best);
+    corners.col(k) = hom.col(best);
+    const Eigen::VectorXd dir = residual.col(best).normalized();
+    residual -= dir * (dir.transpose() * residual);
+  }
+  Eigen::FullPivLU<Eigen::MatrixXd> lu(corners);
+  if (!lu.isInvertible()) throw Error(ErrorCode::InvalidInput, "the points do not span their space (degenerate simplex)");
+  Eigen::MatrixXd x = lu.inverse();
+  enclose(x, hom);
+  return x;
+}
+
+/// One row LP: the best |cᵀ y| over rows y of X, subject to 0 ≤ ũ_iᵀ y ≤ s_i for every point, by cutting planes.
+/// Returns false if Clp fails (the caller keeps the current row).
+bool solve_row_lp(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
+                  const Eigen::VectorXd& current, const std::vector<int>& seed, double sense, Eigen::VectorXd& answer) {
+  const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
+  ClpSimplex lp;
+  lp.setLogLevel(0);
+  lp.setPrimalTolerance(1e-10);
+  double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
+  std::vector<double> col_lo(m), col_hi(m), obj(objective.data(), objective.data() + m);
+  obj.resize(m, 0.0);
+  for (int k = 0; k < m; ++k) col_lo[k] = current(k) - radius, col_hi[k] = current(k) + radius;
+  std::vector<CoinBigIndex> starts(m + 1, 0);
+  lp.loadProblem(m, 0, starts.data(), nullptr, nullptr, col_lo.data(), col_hi.data(), obj.data(), nullptr, nullptr);
+  lp.setOptimizationDirection(sense);  // Clp: 1 minimises, −1 maximises
+
+  std::vector<char> in_set(n, 0);
+  auto add_rows = [&](const std::vector<int>& points) {
+    std::vector<double> lo, hi, values;
+    std::vector<int> columns;
+    std::vector<CoinBigIndex> row_starts = {0};
+    for (int i : points) {
+      if (in_set[i]) continue;
+      in_set[i] = 1;
+      lo.push_back(0.0);
+      hi.push_back(upper(i));
+      for (int k = 0; k < m; ++k) columns.push_back(k), values.push_back(hom(k, i));
+      row_starts.push_back(static_cast<CoinBigIndex>(columns.size()));
+    }
+    if (!lo.empty())
+      lp.addRows(static_cast<int>(lo.size()), lo.data(), hi.data(), row_starts.data(), columns.data(), values.data());
+    return !lo.empty();
+  };
+  add_rows(seed);
+
+  const double tolerance = 1e-9;
+  for (int round = 0; round < 200; ++round) {
+    lp.dual();
+    if (lp.status() != 0) return false;
+    answer = Eigen::Map<const Eigen::VectorXd>(lp.primalColumnSolution(), m);
+    // The most violated points join the working set.
+    const Eigen::VectorXd values = hom.transpose() * answer;
+    std::vector<std::pair<double, int>> violated;
+    for (int i = 0; i < n; ++i) {
+      const double v = std::max(-values(i), values(i) - upper(i));
+      if (v > tolerance) violated.emplace_back(-v, i);
+    }
+    const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();
+    if (violated.empty() && !at_box) return true;
+    if (!violated.empty()) {
+      const size_t take = std::min<size_t>(violated.size(), std::max(2 * m, 32));
+      std::partial_sort(violated.begin(), violated.begin() + take, violated.end());
+      std::vector<int> add;
+      for (size_t t = 0; t < take; ++t) add.push_back(violated[t].second);
+      if (!add_rows(add) && !at_box) return true;  // only Clp-tolerance violations of rows already in the set
+    }
+    if (at_box) {
+      radius *= 10;
+      for (int k = 0; k < m; ++k) lp.setColumnBounds(k, current(k) - radius, current(k) + radius);
+    }
+  }
+  return false;
+}
+
+/// Sequential linear programming over the whole of X at once: maximise the linearisation of log|det X|,
+/// tr(X⁻¹ Δ), over steps Δ inside a box trust region that keep every point inside the simplex, then line-search on
+/// log|det X| itself. The row LPs move two facets at a time and can stall where only a joint move of several facets
+/// helps; this step moves all of them. Returns the number of accepted steps.
+int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps, double tolerance, int working) {
+  const int m = static_cast<int>(x.rows()), d = m - 1, n = static_cast<int>(hom.cols());
+  const int vars = d * m;  // Δ(k, b) for the free rows k < d; the last row moves by −Σ_k Δ(k, ·)
+  double radius = 0.05 * x.cwiseAbs().maxCoeff();
+  int accepted = 0;
+  for (int step = 0; step < max_steps && radius > 1e-12; ++step) {
+    const Eigen::MatrixXd w = x * hom;
+    const Eigen::MatrixXd x_inv = x.inverse();
+    std::vector<double> obj(vars), lo(vars, -radius), hi(vars, radius);
+    for (int k = 0; k < d; ++k)
+      for (int b = 0; b < m; ++b) obj[k * m + b] = x_inv(b, k) - x_inv(b, d);
+    ClpSimplex lp;
+    lp.setLogLevel(0);
+    lp.setPrimalTolerance(1e-10);
+    std::vector<CoinBigIndex> starts(vars + 1, 0);
+    lp.loadProblem(vars, 0, starts.data(), nullptr, nullptr, lo.data(), hi.data(), obj.data(), nullptr, nullptr);
+    lp.setOptimizationDirection(-1);
+    // Constraint (k, i): barycentric coordinate k of point i stays ≥ 0 after the step.
+    std::vector<char> in_set(static_cast<size_t>(m) * n, 0);
+    auto add = [&](const std::vector<std::pair<int, int>>& pairs) {
+      std::vector<double> rlo, rhi, values;
+      std::vector<int> columns;
+      std::vector<CoinBigIndex> row_starts = {0};
+      for (auto [k, i] : pairs) {
+        if (in_set[static_cast<size_t>(k) * n + i]) continue;
+        in_set[static_cast<size_t>(k) * n + i] = 1;
+        rlo.push_back(-w(k, i));
+        rhi.push_back(COIN_DBL_MAX);
+        if (k < d) {
+          for (int b = 0; b < m; ++b) columns.push_back(k * m + b), values.push_back(hom(b, i));
+        } else {
+          for (int r = 0; r < d; ++r)
+            for (int b = 0; b < m; ++b) columns.push_back(r * m + b), values.push_back(-hom(b, i));
+        }
+        row_starts.push_back(static_cast<CoinBigIndex>(columns.size()));
+      }
+      if (!rlo.empty())
+        lp.addRows(static_cast<int>(rlo.size()), rlo.data(), rhi.data(), row_starts.data(), columns.data(),
+                   values.data());
+      return !rlo.empty();
+    };
+    std::vector<std::pair<int, int>> seed;
+    const int take = std::min(n, working);
+    std::vector<int> idx(n);
+    for (int k = 0; k < m; ++k) {
+      std::iota(idx.begin(), idx.end(), 0);
+      std::partial_sort(idx.begin(), idx.begin() + take, idx.end(), [&](int a, int b) { return w(k, a) < w(k, b); });
+      for (int t = 0; t < take; ++t) seed.emplace_back(k, idx[t]);
+    }
+    add(seed);
+    Eigen::MatrixXd delta = Eigen::MatrixXd::Zero(m, m);
+    bool solved = false;
+    for (int round = 0; round < 100; ++round) {
+      lp.primal();
+      if (lp.status() != 0) break;
+      const double* sol = lp.primalColumnSolution();
+      delta.setZero();
+      for (int k = 0; k < d; ++k)
+        for (int b = 0; b < m; ++b) delta(k, b) = sol[k * m + b], delta(d, b) -= sol[k * m + b];
+      const Eigen::MatrixXd moved = w + delta * hom;
+      std::vector<std::pair<double, std::pair<int, int>>> violated;
+      for (int i = 0; i < n; ++i)
+        for (int k = 0; k < m; ++k)
+          if (moved(k, i) < -1e-9) violated.push_back({moved(k, i), {k, i}});
+      if (violated.empty()) {
+        solved = true;
+        break;
+      }
+      const size_t keep = std::min<size_t>(violated.size(), 4 * m);
+      std::partial_sort(violated.begin(), violated.begin() + keep, violated.end());
+      std::vector<std::pair<int, int>> more;
+      for (size_t t = 0; t < keep; ++t) more.push_back(violated[t].second);
+      if (!add(more)) {
+        solved = true;  // only rows already in the set, violated within Clp's tolerance
+        break;
+      }
+    }
+    if (!solved) break;
+    // Line search on the true objective (the feasible set is convex, so every shorter step stays feasible).
+    const double current = std::log(std::abs(x.topLeftCorner(d, d).determinant()));
+    double t = 1.0, gained = 0;
+    for (; t > 1e-3; t /= 2) {
+      const Eigen::MatrixXd trial = x + t * delta;
+      gained = std::log(std::abs(trial.topLeftCorner(d, d).determinant())) - current;
+      if (gained > 0) {
+        x = trial;
+        ++accepted;
+        break;
+      }
+    }
+    if (gained <= 0) {
+      radius /= 4;
+      continue;
+    }
+    radius = t == 1.0 ? radius * 2 : radius * t;
+    if (gained < tolerance) break;
+  }
+  return accepted;
+}
+
+}  // namespace
+
+SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOptions& options,
+                                 const ProgressCallback& progress) {
+  const int d = static_cast<int>(points.rows()), n = static_cast<int>(points.cols());
+  if (d < 1) throw Error(ErrorCode::InvalidArgument, "min_volume_simplex needs points of dimension at least 1");
+  if (n < d + 1) throw Error(ErrorCode::InvalidInput, "fewer points than simplex corners");
+  const auto started = std::chrono::steady_clock::now();
+  Eigen::MatrixXd hom(d + 1, n);
+  hom.topRows(d) = points;
+  hom.row(d).setOnes();
+
+  Eigen::MatrixXd x = initial_simplex(hom);
+  const double initial_det = std::abs(x.topLeftCorner(d, d).determinant());
+  SimplexResult result;
+  double last_det = initial_det;
+  int stalled = 0;
+  for (int sweep = 0; sweep < options.max_sweeps; ++sweep) {
+    // Each row LP moves facet j together with the last facet. Rotating which facet is last (a relabelling of the
+    // corners: |det X| and 1ᵀX = e_lastᵀ are unchanged) lets every pair of facets move together over the sweeps,
+    // which frees the cyclic scheme from points where no move of (j, fixed last) helps.
+    if (sweep > 0) x.row(d).swap(x.row(sweep % (d + 1)));
+    for (int j = 0; j < d; ++j) {
+      // Row j of X moves facet j; the last facet (row d = e − Σ other rows) moves with it.
+      const Eigen::MatrixXd w = x * hom;  // (d+1) by N
+      const Eigen::VectorXd upper = (w.row(j) + w.row(d)).transpose();
+      // With c = column j of B⁻¹ (B = X's leading d by d block), det B_new / det B = cᵀ y_new; the current row gives 1.
+      const Eigen::MatrixXd b_inv = x.topLeftCorner(d, d).inverse();
+      Eigen::VectorXd objective = Eigen::VectorXd::Zero(d + 1);
+      objective.head(d) = b_inv.col(j);
+      // Working set: the points closest to facet j and to the last facet.
+      const int take = std::min(n, options.working_set);
+      std::vector<int> seed;
+      for (int row : {j, d}) {
+        std::vector<int> idx(n);
+        std::iota(idx.begin(), idx.end(), 0);
+        std::partial_sort(idx.begin(), idx.begin() + take, idx.end(), [&](int a, int b) { return w(row, a) < w(row, b); });
+        seed.insert(seed.end(), idx.begin(), idx.begin() + take);
+      }
+      const Eigen::VectorXd current = x.row(j).transpose();
+      Eigen::VectorXd best = current;
+      double best_ratio = 1.0;
+      for (double sense : {-1.0, 1.0}) {
+        Eigen::VectorXd answer;
+        if (!solve_row_lp(hom, upper, objective, current, seed, sense, answer)) continue;
+        const double ratio = std::abs(objective.dot(answer));
+        if (ratio > best_ratio * (1 + 1e-12)) best_ratio = ratio, best = answer;
+      }
+      if (best_ratio > 1.0) {
+        x.row(j) = best.transpose();
+        x.row(d).setZero();
+        x(d, d) = 1.0;
+        for (int k = 0; k < d; ++k) x.row(d) -= x.row(k);
+      }
+    }
+    ++result.sweeps;
+    const double det = std::abs(x.topLeftCorner(d, d).determinant());
+    if (progress) {
+      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+      if (!progress(Progress{"simplex", "sweep " + std::to_string(sweep + 1) + ", volume ratio " +
+                                            std::to_string(initial_det / det),
+                             sweep + 1, -1.0, seconds}))
+        break;
+    }
+    stalled = det <= last_det * (1 + options.relative_tolerance) ? stalled + 1 : 0;
+    last_det = det;
+    if (stalled >= std::min(d + 1, 4)) break;  // sweeps with different last facets in a row gained nothing
+  }
+  if (options.joint_steps > 0) {
+    enclose(x, hom);
+    result.joint_steps = polish_jointly(x, hom, options.joint_steps, options.relative_tolerance, options.working_set);
+  }
+  // Clp's tolerances can leave points a hair outside: grow the facets to enclose them exactly.
+  enclose(x, hom);
+  result.initial_volume_ratio = initial_det / std::abs(x.topLeftCorner(d, d).determinant());
+  const Eigen::MatrixXd corners_h = x.inverse();  // columns are [corner; 1]
+  result.corners = corners_h.topRows(d);
+  result.weights = (x * hom).transpose().cwiseMax(0.0);
+  result.weights.array().colwise() /= result.weights.rowwise().sum().array();
+  return result;
+}
+
+Rig simplex_rig(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& coords, const SimplexOptions& options,
+                const ProgressCallback& progress) {
+  const int H = static_cast<int>(flat.cols()), n = static_cast<int>(coords.cols());
+  Rig rig;
+  if (H == 1) {
+    rig.weights = Eigen::MatrixXd::Ones(n, 1);
+    rig.transforms = flat;
+    return rig;
+  }
+  // Affine coordinates → whitened coordinates of the dimensions the points really span (MVES is affine-invariant;
+  // this only helps the LPs' conditioning).
+  const Eigen::VectorXd mean = coords.rowwise().mean();
+  const Eigen::MatrixXd centred = coords.colwise() - mean;
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(centred * centred.transpose() / n);
+  const Eigen::VectorXd ev = eig.eigenvalues().reverse();
+  int d = 0;
+  while (d < H - 1 && ev(d) > 1e-20 * std::max(ev(0), 1e-300)) ++d;
+  if (d == 0) {  // every vertex at the same point of the flat: one handle does it all
+    rig.weights = Eigen::MatrixXd::Zero(n, H);
+    rig.weights.col(0).setOnes();
+    rig.transforms = flat * mean.replicate(1, H);
+    return rig;
+  }
+  const Eigen::MatrixXd basis = eig.eigenvectors().rowwise().reverse().leftCols(d);  // H by d
+  Eigen::MatrixXd points = basis.transpose() * centred;                                // d by N
+  const Eigen::VectorXd scale =
+      (points.rowwise().maxCoeff() - points.rowwise().minCoeff()).cwiseMax(1e-300).cwiseInverse();
+  points = scale.asDiagonal() * points;
+
+  SimplexResult simplex = min_volume_simplex(points, options, progress);
+  // Corners back to affine coordinates on the flat, then to 12P transforms.
+  const Eigen::MatrixXd corner_coords =
+      (basis * scale.cwiseInverse().asDiagonal() * simplex.corners).colwise() + mean;  // H by (d+1)
+  rig.transforms.resize(flat.rows(), H);
+  rig.transforms.leftCols(d + 1) = flat * corner_coords;
+  rig.weights = Eigen::MatrixXd::Zero(n, H);
+  rig.weights.leftCols(d + 1) = simplex.weights;
+  for (int j = d + 1; j < H; ++j) rig.transforms.col(j) = rig.transforms.col(0);  // spare handles, weight 0
+  return rig;
+}
+
+}  // namespace hyperskin

@@ -1,0 +1,192 @@
+#include <hyperskin/vertex_transforms.h>
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "detail/parallel.h"
+
+namespace hyperskin {
+namespace {
+
+/// k nearest neighbours (by rest position) of each vertex in `queries`, with a uniform grid over the bounding box.
+std::vector<std::vector<int>> nearest_neighbors(const Eigen::MatrixXd& points, const std::vector<int>& queries,
+                                                int k) {
+  const int n = static_cast<int>(points.rows());
+  k = std::min(k, n - 1);
+  std::vector<std::vector<int>> result(queries.size());
+  if (k <= 0) return result;
+  const Eigen::RowVector3d lo = points.colwise().minCoeff(), hi = points.colwise().maxCoeff();
+  const double extent = std::max((hi - lo).maxCoeff(), 1e-300);
+  const int cells = std::clamp(static_cast<int>(std::cbrt(n / 2.0)), 1, 128);  // about 2 points per cell
+  const double cell = extent / cells * (1 + 1e-9);
+  auto cell_of = [&](const Eigen::RowVector3d& p, int axis) {
+    return std::clamp(static_cast<int>((p(axis) - lo(axis)) / cell), 0, cells - 1);
+  };
+  std::vector<std::vector<int>> grid(static_cast<size_t>(cells) * cells * cells);
+  auto index = [&](int x, int y, int z) { return (static_cast<size_t>(x) * cells + y) * cells + z; };
+  for (int i = 0; i < n; ++i) grid[index(cell_of(points.row(i), 0), cell_of(points.row(i), 1), cell_of(points.row(i), 2))].push_back(i);
+
+#pragma omp parallel for schedule(dynamic, 16)
+  for (int q = 0; q < static_cast<int>(queries.size()); ++q) {
+    const int i = queries[q];
+    const Eigen::RowVector3d p = points.row(i);
+    const int cx = cell_of(p, 0), cy = cell_of(p, 1), cz = cell_of(p, 2);
+    std::vector<std::pair<double, int>> found;
+    // Grow the searched cube of cells until it holds k points and the nearest unsearched cell is farther than the
+    // k-th distance found.
+    for (int ring = 0; ring <= cells; ++ring) {
+      for (int x = std::max(0, cx - ring); x <= std::min(cells - 1, cx + ring); ++x)
+        for (int y = std::max(0, cy - ring); y <= std::min(cells - 1, cy + ring); ++y)
+          for (int z = std::max(0, cz - ring); z <= std::min(cells - 1, cz + ring); ++z) {
+            if (std::max({std::abs(x - cx), std::abs(y - cy), std::abs(z - cz)}) != ring) continue;
+            for (int j : grid[index(x, y, z)])
+              if (j != i) found.emplace_back((points.row(j) - p).squaredNorm(), j);
+          }
+      if (static_cast<int>(found.size()) >= k) {
+        std::nth_element(found.begin(), found.begin() + (k - 1), found.end());
+        const double reach = ring * cell;
+        if (found[k - 1].first <= reach * reach || ring == cells) break;
+      }
+    }
+    const int m = std::min<int>(k, static_cast<int>(found.size()));
+    std::partial_sort(found.begin(), found.begin() + m, found.end());
+    for (int t = 0; t < m; ++t) result[q].push_back(found[t].second);
+    std::sort(result[q].begin(), result[q].end());
+  }
+  return result;
+}
+
+/// Area-weighted unit vertex normals of the mesh with positions given as 3 rows of `positions` (3 by N) starting at
+/// `row`; 0 for vertices in no face or with a degenerate neighbourhood. Returns 3 by N.
+Eigen::Matrix3Xd vertex_normals(const Eigen::MatrixXd& positions, int row, const Eigen::MatrixXi& faces) {
+  Eigen::Matrix3Xd normals = Eigen::Matrix3Xd::Zero(3, positions.cols());
+  for (int f = 0; f < faces.rows(); ++f) {
+    const Eigen::Vector3d a = positions.block<3, 1>(row, faces(f, 0));
+    const Eigen::Vector3d b = positions.block<3, 1>(row, faces(f, 1));
+    const Eigen::Vector3d c = positions.block<3, 1>(row, faces(f, 2));
+    const Eigen::Vector3d n = (b - a).cross(c - a);  // twice the area times the unit normal
+    for (int k = 0; k < 3; ++k) normals.col(faces(f, k)) += n;
+  }
+  for (int i = 0; i < normals.cols(); ++i) {
+    const double len = normals.col(i).norm();
+    normals.col(i) = len > 0 ? Eigen::Vector3d(normals.col(i) / len) : Eigen::Vector3d::Zero();
+  }
+  return normals;
+}
+
+}  // namespace
+
+Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces, int k) {
+  const int n = static_cast<int>(rest.rows());
+  std::vector<std::vector<int>> adjacent(n);
+  for (int f = 0; f < faces.rows(); ++f)
+    for (int e = 0; e < 3; ++e) {
+      const int a = faces(f, e), b = faces(f, (e + 1) % 3);
+      if (a == b) continue;
+      adjacent[a].push_back(b);
+      adjacent[b].push_back(a);
+    }
+  std::vector<int> lonely;
+  for (int i = 0; i < n; ++i) {
+    std::sort(adjacent[i].begin(), adjacent[i].end());
+    adjacent[i].erase(std::unique(adjacent[i].begin(), adjacent[i].end()), adjacent[i].end());
+    if (adjacent[i].empty()) lonely.push_back(i);
+  }
+  if (!lonely.empty()) {
+    auto knn = nearest_neighbors(rest, lonely, k);
+    for (size_t q = 0; q < lonely.size(); ++q) adjacent[lonely[q]] = std::move(knn[q]);
+  }
+  Neighborhoods result;
+  result.offsets.resize(n + 1, 0);
+  for (int i = 0; i < n; ++i) result.offsets[i + 1] = result.offsets[i] + static_cast<int>(adjacent[i].size());
+  result.neighbors.reserve(result.offsets[n]);
+  for (int i = 0; i < n; ++i) result.neighbors.insert(result.neighbors.end(), adjacent[i].begin(), adjacent[i].end());
+  return result;
+}
+
+VertexTransformsResult estimate_vertex_transforms(const Animation& animation, const VertexTransformsOptions& options) {
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  if (n == 0) throw Error(ErrorCode::InvalidInput, "the animation has no vertices");
+  if (P == 0) throw Error(ErrorCode::InvalidInput, "the animation has no poses");
+  if (options.normal_weight < 0) throw Error(ErrorCode::InvalidArgument, "normal_weight must be >= 0");
+
+  const Eigen::MatrixXd& rest = animation.rest;
+  const Eigen::MatrixXd& poses = animation.poses;  // 3P by N
+  const Neighborhoods rings = mesh_neighborhoods(rest, animation.faces, options.isolated_neighbors);
+  const double diag = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).norm();
+
+  // Normals of the rest pose and of every deformed pose, for the virtual points along the normal.
+  const bool use_normals = options.normal_weight > 0 && animation.faces.rows() > 0;
+  Eigen::Matrix3Xd rest_normals;
+  Eigen::MatrixXd pose_normals;  // 3P by N
+  if (use_normals) {
+    const Eigen::MatrixXd rest_t = rest.transpose();
+    rest_normals = vertex_normals(rest_t, 0, animation.faces);
+    pose_normals.resize(3 * P, n);
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int p = 0; p < P; ++p) pose_normals.middleRows(3 * p, 3) = vertex_normals(poses, 3 * p, animation.faces);
+  }
+
+  VertexTransformsResult result;
+  result.transforms.resize(12 * P, n);
+  result.errors.resize(n);
+  const int R = 3 * P;
+
+  detail::parallel_blocks(n, 256, [&](int begin, int end) {
+    // Reused by every vertex of the block: no allocation in the loop.
+    Eigen::MatrixXd rhs(4, R), x(4, R);
+    Eigen::VectorXd target(R), residual(R);
+    for (int i = begin; i < end; ++i) {
+      Eigen::Matrix4d normal_matrix = Eigen::Matrix4d::Zero();
+      rhs.setZero();
+      auto add_point = [&](const Eigen::Vector4d& vbar, const auto& target, double weight) {
+        normal_matrix.noalias() += weight * vbar * vbar.transpose();
+        rhs.noalias() += weight * vbar * target.transpose();
+      };
+      auto homogeneous = [&](int j) { return Eigen::Vector4d(rest(j, 0), rest(j, 1), rest(j, 2), 1.0); };
+      add_point(homogeneous(i), poses.col(i), 1.0);
+      double edge_sum = 0;
+      for (int t = rings.offsets[i]; t < rings.offsets[i + 1]; ++t) {
+        const int j = rings.neighbors[t];
+        add_point(homogeneous(j), poses.col(j), 1.0);
+        edge_sum += (rest.row(j) - rest.row(i)).norm();
+      }
+      const int ring_size = rings.offsets[i + 1] - rings.offsets[i];
+      if (use_normals && ring_size > 0 && rest_normals.col(i).squaredNorm() > 0) {
+        const double h = edge_sum / ring_size;
+        for (double side : {-1.0, 1.0}) {
+          Eigen::Vector4d vbar = homogeneous(i);
+          vbar.head<3>() += side * h * rest_normals.col(i);
+          target = poses.col(i) + side * h * pose_normals.col(i);
+          add_point(vbar, target, options.normal_weight);
+        }
+      }
+      // Solve M X = R for all 3P right-hand sides; fall back to the pseudoinverse when M is singular (a line-like or
+      // single-point neighbourhood).
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> eig(normal_matrix);
+      const Eigen::Vector4d ev = eig.eigenvalues();
+      const double cutoff = 1e-12 * std::max(ev(3), 1e-300);
+      Eigen::Vector4d inv = Eigen::Vector4d::Zero();
+      for (int k = 0; k < 4; ++k)
+        if (ev(k) > cutoff) inv(k) = 1.0 / ev(k);
+      x.noalias() = eig.eigenvectors() * inv.asDiagonal() * (eig.eigenvectors().transpose() * rhs);
+      result.transforms.col(i) = Eigen::Map<const Eigen::VectorXd>(x.data(), 12 * P);
+
+      // Residual over the real neighbourhood (not the virtual points), as the authors measure it.
+      auto squared_residual = [&](int j) {
+        residual.noalias() = x.transpose() * homogeneous(j);
+        residual -= poses.col(j);
+        return residual.squaredNorm();
+      };
+      double cost = squared_residual(i);
+      for (int t = rings.offsets[i]; t < rings.offsets[i + 1]; ++t) cost += squared_residual(rings.neighbors[t]);
+      result.errors(i) = std::sqrt(cost / (P * diag * diag));
+    }
+  });
+  return result;
+}
+
+}  // namespace hyperskin

@@ -1,0 +1,17 @@
+include(GoogleTest)
+
+# One test executable per module, mirroring src/.
+function(hyperskin_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE hyperskin_core hyperskin_io GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE HYPERSKIN_DATA_DIR="${HYPERSKIN_DATA_DIR}")
+  if(TARGET hyperskin)
+    target_compile_definitions(${name} PRIVATE HYPERSKIN_CLI="$<TARGET_FILE:hyperskin>")
+  endif()
+  target_compile_options(${name} PRIVATE ${HYPERSKIN_WARNINGS})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test cli_test)
+  hyperskin_test(${t})
+endforeach()

@@ -1,0 +1,151 @@
+// Tests of the whole pipeline (fit.h) on synthetic animations and, where present, ../shared/data/cylinder.
+#include <gtest/gtest.h>
+#include <hyperskin/fit.h>
+#include <hyperskin/io/dmat.h>
+#include <hyperskin/io/obj.h>
+#include <hyperskin/skinning.h>
+#include <hyperskin/synthetic.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <numeric>
+
+using namespace hyperskin;
+
+namespace {
+
+void expect_valid_weights(const Eigen::MatrixXd& w) {
+  EXPECT_GE(w.minCoeff(), -1e-9);
+  EXPECT_LT((w.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-9);
+}
+
+/// Smallest max-abs difference between the columns of a and b over all column permutations.
+double permuted_max_difference(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  std::vector<int> perm(a.cols());
+  std::iota(perm.begin(), perm.end(), 0);
+  double best = 1e300;
+  do {
+    double worst = 0;
+    for (int j = 0; j < a.cols(); ++j) worst = std::max(worst, (a.col(j) - b.col(perm[j])).cwiseAbs().maxCoeff());
+    best = std::min(best, worst);
+  } while (std::next_permutation(perm.begin(), perm.end()));
+  return best;
+}
+
+}  // namespace
+
+TEST(Fit, ExactSyntheticAffineTubeIsReconstructed) {
+  SyntheticOptions so;
+  so.handles = 5;
+  so.poses = 10;
+  so.affine = 0.1;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  FitOptions fo;
+  fo.handles = 5;
+  const FitResult r = fit(s.animation, fo);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+  expect_valid_weights(r.rig.weights);
+  // The reported metrics are those of the rig's own reconstruction.
+  const Eigen::MatrixXd again = skin(s.animation.rest, r.rig);
+  EXPECT_NEAR(compare_animations(s.animation.rest, s.animation.poses, again).e_rms, r.metrics.e_rms, 1e-12);
+}
+
+TEST(Fit, ExactSyntheticRigidTubeIsReconstructed) {
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 8;
+  so.affine = 0.0;
+  so.seed = 7;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  FitOptions fo;
+  fo.handles = 4;
+  const FitResult r = fit(s.animation, fo);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+  expect_valid_weights(r.rig.weights);
+}
+
+TEST(Fit, ResultDoesNotDependOnUnits) {
+  SyntheticOptions so;
+  so.handles = 3;
+  so.poses = 6;
+  so.noise = 1e-3;  // not exact, so that the error is a real number to compare
+  SyntheticAnimation s = make_synthetic_animation(so);
+  FitOptions fo;
+  fo.handles = 3;
+  const FitResult a = fit(s.animation, fo);
+  Animation scaled = s.animation;
+  scaled.rest = scaled.rest * 1000.0;
+  scaled.rest.col(0).array() += 5e4;
+  scaled.poses *= 1000.0;
+  for (int p = 0; p < scaled.num_poses(); ++p) scaled.poses.row(3 * p).array() += 5e4;
+  const FitResult b = fit(scaled, fo);
+  EXPECT_NEAR(a.metrics.e_rms, b.metrics.e_rms, 1e-6 * a.metrics.e_rms);
+}
+
+TEST(Fit, MoreHandlesNeverFitWorseOnNoisyData) {
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 8;
+  so.noise = 2e-3;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  double previous = 1e300;
+  for (int h : {1, 2, 4, 6}) {
+    FitOptions fo;
+    fo.handles = h;
+    const FitResult r = fit(s.animation, fo);
+    expect_valid_weights(r.rig.weights);
+    EXPECT_LE(r.metrics.e_rms, previous * 1.0001) << "H=" << h;
+    previous = r.metrics.e_rms;
+  }
+}
+
+TEST(Fit, RejectsBadArguments) {
+  const SyntheticAnimation s = make_synthetic_animation({});
+  FitOptions fo;
+  fo.handles = 0;
+  EXPECT_THROW(fit(s.animation, fo), Error);
+  fo.handles = s.animation.num_vertices() + 1;
+  EXPECT_THROW(fit(s.animation, fo), Error);
+  Animation bad = s.animation;
+  bad.poses(4, 7) = std::nan("");
+  fo.handles = 2;
+  try {
+    fit(bad, fo);
+    FAIL() << "NaN accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::InvalidInput);
+    EXPECT_NE(std::string(e.what()).find("NaN"), std::string::npos);
+  }
+}
+
+TEST(Fit, SameResultForOneAndTwoThreads) {
+  SyntheticOptions so;
+  so.handles = 4;
+  so.noise = 1e-3;
+  so.rings = 80;  // enough vertices for several parallel blocks
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  FitOptions fo;
+  fo.handles = 4;
+  omp_set_num_threads(1);
+  const FitResult a = fit(s.animation, fo);
+  omp_set_num_threads(2);
+  const FitResult b = fit(s.animation, fo);
+  EXPECT_EQ(a.metrics.e_rms, b.metrics.e_rms);
+  EXPECT_EQ((a.rig.weights - b.rig.weights).cwiseAbs().maxCoeff(), 0.0);
+}
+
+TEST(Fit, CylinderDatasetRecoversTheTrueRig) {
+  const std::string dir = std::string(HYPERSKIN_DATA_DIR) + "/cylinder";
+  if (!std::filesystem::exists(dir + "/rest.obj")) GTEST_SKIP() << "no " << dir;
+  const Animation a = io::read_animation(dir + "/rest.obj", {dir + "/poses"});
+  FitOptions fo;
+  fo.handles = 4;
+  fo.simplex.max_sweeps = 200;  // run the simplex to convergence: the weights, not just the error, are compared
+  fo.simplex.relative_tolerance = 1e-9;
+  const FitResult r = fit(a, fo);
+  EXPECT_LT(r.metrics.e_rms, 0.01);
+  expect_valid_weights(r.rig.weights);
+  const Eigen::MatrixXd truth = io::read_dmat(dir + "/truth/weights.dmat");
+  EXPECT_LT(permuted_max_difference(r.rig.weights, truth), 0.01);
+}

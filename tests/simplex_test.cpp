@@ -1,0 +1,108 @@
+// Tests of Step 3 (simplex.h): the minimum-volume enclosing simplex.
+#include <gtest/gtest.h>
+#include <hyperskin/simplex.h>
+
+#include <Eigen/Dense>
+#include <numeric>
+
+#include <random>
+
+using namespace hyperskin;
+
+namespace {
+
+/// Random barycentric coordinates: `count` points, `corners` coordinates each, each point on a random face of
+/// dimension at most `support − 1` (so that many points lie on the facets, which pins the simplex down).
+Eigen::MatrixXd sparse_barycentric(int count, int corners, int support, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::exponential_distribution<double> expo(1.0);
+  Eigen::MatrixXd b = Eigen::MatrixXd::Zero(corners, count);
+  std::vector<int> idx(corners);
+  for (int i = 0; i < count; ++i) {
+    std::iota(idx.begin(), idx.end(), 0);
+    std::shuffle(idx.begin(), idx.end(), rng);
+    for (int k = 0; k < support; ++k) b(idx[k], i) = expo(rng);
+    b.col(i) /= b.col(i).sum();
+  }
+  return b;
+}
+
+/// Max over true corners of the distance to the nearest recovered corner, relative to the simplex's size.
+double corner_error(const Eigen::MatrixXd& truth, const Eigen::MatrixXd& found) {
+  double size = 0, worst = 0;
+  for (int a = 0; a < truth.cols(); ++a)
+    for (int b = 0; b < truth.cols(); ++b) size = std::max(size, (truth.col(a) - truth.col(b)).norm());
+  for (int a = 0; a < truth.cols(); ++a) {
+    double nearest = 1e300;
+    for (int b = 0; b < found.cols(); ++b) nearest = std::min(nearest, (truth.col(a) - found.col(b)).norm());
+    worst = std::max(worst, nearest);
+  }
+  return worst / size;
+}
+
+}  // namespace
+
+class SimplexRecovery : public ::testing::TestWithParam<int> {};
+
+TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
+  const int d = GetParam();
+  std::mt19937 rng(d);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd corners(d, d + 1);
+  for (int k = 0; k < corners.size(); ++k) corners.data()[k] = gauss(rng);
+  // Points inside, with the corners among them (the "pure pixel" case) and many on the facets.
+  Eigen::MatrixXd bary(d + 1, 2000 + d + 1);
+  bary << Eigen::MatrixXd::Identity(d + 1, d + 1), sparse_barycentric(2000, d + 1, std::min(d, 3), d + 100);
+  const Eigen::MatrixXd points = corners * bary;
+  const SimplexResult r = min_volume_simplex(points);
+  EXPECT_LT(corner_error(corners, r.corners), 1e-6);
+  EXPECT_GE(r.weights.minCoeff(), 0.0);
+  EXPECT_LT((r.weights.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-12);
+  // The weights reproduce the points.
+  EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery, ::testing::Values(1, 2, 3, 5, 9));
+
+TEST(Simplex, ShrinksAnOversizedStartWithoutPurePoints) {
+  // No point sits at a corner; points on the facets still determine the simplex. The result must enclose every
+  // point and be no larger than the true simplex (which is one enclosing simplex).
+  const int d = 3;
+  Eigen::MatrixXd corners(d, d + 1);
+  corners << 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1;
+  const Eigen::MatrixXd points = corners * sparse_barycentric(3000, d + 1, 2, 5);
+  SimplexOptions o;
+  o.max_sweeps = 500;
+  o.relative_tolerance = 1e-10;
+  const SimplexResult r = min_volume_simplex(points, o);
+  auto volume = [&](const Eigen::MatrixXd& c) {
+    const Eigen::MatrixXd edges = c.rightCols(d).colwise() - c.col(0);
+    return std::abs(edges.determinant());
+  };
+  EXPECT_LE(volume(r.corners), volume(corners) * (1 + 1e-6));
+  EXPECT_LT(corner_error(corners, r.corners), 0.02);
+  EXPECT_GE(r.weights.minCoeff(), 0.0);
+}
+
+TEST(Simplex, RejectsDegeneratePoints) {
+  Eigen::MatrixXd points = Eigen::MatrixXd::Zero(3, 50);
+  points.row(0).setLinSpaced(50, 0, 1);  // all on a line in R^3
+  EXPECT_THROW(min_volume_simplex(points), Error);
+}
+
+TEST(Simplex, RigFromFlatCoordinatesReproducesTheFlat) {
+  // simplex_rig: handles are points of the flat, weights are barycentric, and W·handles = each vertex's point.
+  std::mt19937 rng(3);
+  std::normal_distribution<double> gauss;
+  const int H = 4, dim = 24, n = 300;
+  Eigen::MatrixXd flat(dim, H);
+  for (int k = 0; k < flat.size(); ++k) flat.data()[k] = gauss(rng);
+  Eigen::MatrixXd coords(H, n);
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < H; ++j) coords(j, i) = gauss(rng);
+    coords(H - 1, i) = 1.0 - coords.col(i).head(H - 1).sum();  // affine coordinates: may be negative
+  }
+  const Rig rig = simplex_rig(flat, coords);
+  EXPECT_GE(rig.weights.minCoeff(), 0.0);
+  EXPECT_LT((rig.transforms * rig.weights.transpose() - flat * coords).cwiseAbs().maxCoeff(), 1e-9);
+}
