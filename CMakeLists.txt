@@ -3,7 +3,7 @@ project(hyperskin VERSION 0.1.0 LANGUAGES CXX)
 
 option(HYPERSKIN_BUILD_APP "Build the hyperskin command-line tool" ON)
 option(HYPERSKIN_BUILD_TESTS "Build the GoogleTest suite" ON)
-option(HYPERSKIN_BUILD_BENCH "Build the benchmark program" ON)
+option(HYPERSKIN_BUILD_BENCH "Build the benchmark program (build/bench/hyperskin_bench)" ON)
 option(HYPERSKIN_NATIVE "Optimise for the building machine's CPU (-march=native)" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

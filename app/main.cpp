@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
                "mesh animation by linear blend skinning.\n\n"
                "Exit codes: 0 ok, 2 bad option, 3 bad input file, 4 cannot read/write, 5 solver failure, 130 Ctrl-C."};
   cli.require_subcommand(1);
+  cli.fallthrough();  // --threads and --quiet may also follow the command
   CommonArgs common;
   cli.add_option("--threads", common.threads, "Threads to use (0 = all cores)")->capture_default_str();
   cli.add_flag("-q,--quiet", common.quiet, "No progress output on stderr");
@@ -63,6 +64,12 @@ int main(int argc, char** argv) {
   fit_cmd->add_option("--simplex-tol", sx.relative_tolerance,
                       "Step 3: stop when a sweep shrinks the volume by less than this fraction")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  fit_cmd->add_option("--simplex-joint-steps", sx.joint_steps,
+                      "Step 3: most joint LP steps over all facets after the sweeps (0 = none)")
+      ->capture_default_str()->check(CLI::Range(0, 100000));
+  fit_cmd->add_option("--simplex-joint-max-handles", sx.joint_max_handles,
+                      "Step 3: the joint steps run only for H up to this (each costs seconds at H = 30)")
+      ->capture_default_str()->check(CLI::Range(2, 1000000));
 
   // ---- eval
   EvalArgs eval;

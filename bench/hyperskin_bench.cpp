@@ -1,1 +1,114 @@
-int main(){}
+// hyperskin_bench: end-to-end timings (reading the OBJ files included) and errors on the shared datasets, when
+// ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
+//
+//   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic]
+#include <hyperskin/fit.h>
+#include <hyperskin/io/obj.h>
+#include <hyperskin/synthetic.h>
+#include <omp.h>
+#include <sys/resource.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace {
+
+struct Workload {
+  std::string name;
+  int handles;
+  std::function<hyperskin::Animation()> load;  // timed: reading is part of the end-to-end time
+};
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double peak_rss_mib() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
+  int repeat = 1, threads = 0;
+  std::string only;
+  bool synthetic = false;
+  cli.add_option("--repeat", repeat, "Runs per workload; the table shows medians")->capture_default_str();
+  cli.add_option("--threads", threads, "Threads (0 = all cores)")->capture_default_str();
+  cli.add_option("--only", only, "Run only workloads whose name contains this");
+  cli.add_flag("--synthetic", synthetic, "Also run the large synthetic workloads");
+  CLI11_PARSE(cli, argc, argv);
+  if (threads > 0) omp_set_num_threads(threads);
+
+  const std::string data = HYPERSKIN_DATA_DIR;
+  std::vector<Workload> workloads;
+  auto dataset = [&](const std::string& name, int handles) {
+    const std::string dir = data + "/" + name;
+    if (!std::filesystem::exists(dir + "/rest.obj")) return;
+    workloads.push_back({name + " H=" + std::to_string(handles), handles,
+                         [dir] { return hyperskin::io::read_animation(dir + "/rest.obj", {dir + "/poses"}); }});
+  };
+  dataset("cylinder", 4);
+  dataset("horse-gallop", 10);
+  dataset("horse-gallop", 30);
+  dataset("cat-poses", 25);
+  dataset("pcow", 18);
+  auto tube = [&](const std::string& name, int rings, int segments, int poses, int handles) {
+    workloads.push_back({name, handles, [=] {
+                           hyperskin::SyntheticOptions o;
+                           o.rings = rings;
+                           o.segments = segments;
+                           o.poses = poses;
+                           o.handles = handles;
+                           o.noise = 1e-4;  // a little non-LBS motion, so that every step does real work
+                           return hyperskin::make_synthetic_animation(o).animation;
+                         }});
+  };
+  tube("synthetic tube 2400x12", 100, 24, 12, 6);
+  if (synthetic) {
+    tube("synthetic 42000x48", 700, 60, 48, 25);
+    tube("synthetic 10000x175", 250, 40, 175, 40);
+  }
+
+  std::printf("| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | total s | flat iters | peak RSS MiB | "
+              "E_RMS |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const Workload& w : workloads) {
+    if (!only.empty() && w.name.find(only) == std::string::npos) continue;
+    std::vector<double> read, s1, s2, s3, total;
+    hyperskin::FitResult last;
+    int n = 0, P = 0;
+    for (int r = 0; r < repeat; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const hyperskin::Animation a = w.load();
+      const double t_read = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      hyperskin::FitOptions o;
+      o.handles = w.handles;
+      last = hyperskin::fit(a, o);
+      total.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      read.push_back(t_read);
+      s1.push_back(last.seconds_vertex_transforms);
+      s2.push_back(last.seconds_closest_flat);
+      s3.push_back(last.seconds_simplex);
+      n = a.num_vertices();
+      P = a.num_poses();
+    }
+    std::printf("| %s | %d | %d | %d | %.2f | %.2f | %.2f | %.2f | %.2f | %d | %.0f | %.4g |\n", w.name.c_str(), n, P,
+                w.handles, median(read), median(s1), median(s2), median(s3), median(total), last.flat_iterations,
+                peak_rss_mib(), last.metrics.e_rms);
+    std::fflush(stdout);
+  }
+  std::printf("\n%d thread(s), median of %d run(s); peak RSS is the process's high-water mark so far.\n",
+              omp_get_max_threads(), repeat);
+  return 0;
+}

@@ -6,6 +6,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <functional>
 #include <numeric>
 
 namespace hyperskin {
@@ -110,23 +112,37 @@ bool solve_row_lp(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, cons
 /// tr(X⁻¹ Δ), over steps Δ inside a box trust region that keep every point inside the simplex, then line-search on
 /// log|det X| itself. The row LPs move two facets at a time and can stall where only a joint move of several facets
 /// helps; this step moves all of them. Returns the number of accepted steps.
-int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps, double tolerance, int working) {
+int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps, double tolerance, int working,
+                   const std::function<bool(int, double)>& report) {
   const int m = static_cast<int>(x.rows()), d = m - 1, n = static_cast<int>(hom.cols());
-  const int vars = d * m;  // Δ(k, b) for the free rows k < d; the last row moves by −Σ_k Δ(k, ·)
+  // Δ(k, b) for every row k (index k·m + b), with Σ_k Δ(k, ·) = 0 as m equality rows so that the coordinates keep
+  // summing to 1. (Eliminating the last row instead would make its constraints dense.)
+  const int vars = m * m;
   double radius = 0.05 * x.cwiseAbs().maxCoeff();
   int accepted = 0;
   for (int step = 0; step < max_steps && radius > 1e-12; ++step) {
     const Eigen::MatrixXd w = x * hom;
     const Eigen::MatrixXd x_inv = x.inverse();
+    // d log|det X| = tr(X⁻¹ Δ).
     std::vector<double> obj(vars), lo(vars, -radius), hi(vars, radius);
-    for (int k = 0; k < d; ++k)
-      for (int b = 0; b < m; ++b) obj[k * m + b] = x_inv(b, k) - x_inv(b, d);
+    for (int k = 0; k < m; ++k)
+      for (int b = 0; b < m; ++b) obj[k * m + b] = x_inv(b, k);
     ClpSimplex lp;
     lp.setLogLevel(0);
     lp.setPrimalTolerance(1e-10);
     std::vector<CoinBigIndex> starts(vars + 1, 0);
     lp.loadProblem(vars, 0, starts.data(), nullptr, nullptr, lo.data(), hi.data(), obj.data(), nullptr, nullptr);
     lp.setOptimizationDirection(-1);
+    {
+      std::vector<double> zeros(m, 0.0), values(static_cast<size_t>(m) * m, 1.0);
+      std::vector<int> columns;
+      std::vector<CoinBigIndex> row_starts = {0};
+      for (int b = 0; b < m; ++b) {
+        for (int k = 0; k < m; ++k) columns.push_back(k * m + b);
+        row_starts.push_back(static_cast<CoinBigIndex>(columns.size()));
+      }
+      lp.addRows(m, zeros.data(), zeros.data(), row_starts.data(), columns.data(), values.data());
+    }
     // Constraint (k, i): barycentric coordinate k of point i stays ≥ 0 after the step.
     std::vector<char> in_set(static_cast<size_t>(m) * n, 0);
     auto add = [&](const std::vector<std::pair<int, int>>& pairs) {
@@ -138,12 +154,7 @@ int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps
         in_set[static_cast<size_t>(k) * n + i] = 1;
         rlo.push_back(-w(k, i));
         rhi.push_back(COIN_DBL_MAX);
-        if (k < d) {
-          for (int b = 0; b < m; ++b) columns.push_back(k * m + b), values.push_back(hom(b, i));
-        } else {
-          for (int r = 0; r < d; ++r)
-            for (int b = 0; b < m; ++b) columns.push_back(r * m + b), values.push_back(-hom(b, i));
-        }
+        for (int b = 0; b < m; ++b) columns.push_back(k * m + b), values.push_back(hom(b, i));
         row_starts.push_back(static_cast<CoinBigIndex>(columns.size()));
       }
       if (!rlo.empty())
@@ -166,9 +177,9 @@ int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps
       lp.primal();
       if (lp.status() != 0) break;
       const double* sol = lp.primalColumnSolution();
-      delta.setZero();
-      for (int k = 0; k < d; ++k)
-        for (int b = 0; b < m; ++b) delta(k, b) = sol[k * m + b], delta(d, b) -= sol[k * m + b];
+      for (int k = 0; k < m; ++k)
+        for (int b = 0; b < m; ++b) delta(k, b) = sol[k * m + b];
+      delta.row(d) = -delta.topRows(d).colwise().sum();  // exact Σ_k Δ(k, ·) = 0 despite Clp's tolerance
       const Eigen::MatrixXd moved = w + delta * hom;
       std::vector<std::pair<double, std::pair<int, int>>> violated;
       for (int i = 0; i < n; ++i)
@@ -205,6 +216,7 @@ int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps
       continue;
     }
     radius = t == 1.0 ? radius * 2 : radius * t;
+    if (report && !report(step + 1, gained)) break;
     if (gained < tolerance) break;
   }
   return accepted;
@@ -252,11 +264,14 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       const Eigen::VectorXd current = x.row(j).transpose();
       Eigen::VectorXd best = current;
       double best_ratio = 1.0;
+      // Maximise cᵀy (keeps the orientation); only where that gains nothing, try the flipped orientation (minimise).
+      // Measured on horse-gallop H=30 this halves the LPs at no loss in volume.
       for (double sense : {-1.0, 1.0}) {
         Eigen::VectorXd answer;
         if (!solve_row_lp(hom, upper, objective, current, seed, sense, answer)) continue;
         const double ratio = std::abs(objective.dot(answer));
         if (ratio > best_ratio * (1 + 1e-12)) best_ratio = ratio, best = answer;
+        if (best_ratio > 1.0 + 1e-9) break;
       }
       if (best_ratio > 1.0) {
         x.row(j) = best.transpose();
@@ -269,18 +284,27 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
     const double det = std::abs(x.topLeftCorner(d, d).determinant());
     if (progress) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-      if (!progress(Progress{"simplex", "sweep " + std::to_string(sweep + 1) + ", volume ratio " +
-                                            std::to_string(initial_det / det),
-                             sweep + 1, -1.0, seconds}))
+      char message[96];
+      std::snprintf(message, sizeof message, "sweep %d, volume %.3g%% of the previous", sweep + 1,
+                    100.0 * last_det / det);
+      if (!progress(Progress{"simplex", message, sweep + 1, -1.0, seconds}))
         break;
     }
     stalled = det <= last_det * (1 + options.relative_tolerance) ? stalled + 1 : 0;
     last_det = det;
     if (stalled >= std::min(d + 1, 4)) break;  // sweeps with different last facets in a row gained nothing
   }
-  if (options.joint_steps > 0) {
+  if (options.joint_steps > 0 && d + 1 <= options.joint_max_handles) {
     enclose(x, hom);
-    result.joint_steps = polish_jointly(x, hom, options.joint_steps, options.relative_tolerance, options.working_set);
+    auto report = [&](int step, double gained) {
+      if (!progress) return true;
+      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+      return progress(Progress{"simplex", "joint step " + std::to_string(step) + ", volume −" +
+                                              std::to_string(100 * (1 - std::exp(-gained))) + "%",
+                               -1, -1.0, seconds});
+    };
+    result.joint_steps =
+        polish_jointly(x, hom, options.joint_steps, options.relative_tolerance, options.working_set, report);
   }
   // Clp's tolerances can leave points a hair outside: grow the facets to enclose them exactly.
   enclose(x, hom);

@@ -24,8 +24,13 @@ struct SimplexOptions {
   /// Points per facet in the initial working set of each LP (the nearest to the facet). Range [1, N].
   int working_set = 64;
   /// Most joint steps after the sweeps: sequential LPs over all facets at once, which escape the points where the
-  /// two-facet row LPs stall. 0 = none. Range [0, 100000].
+  /// two-facet row LPs stall (on the cylinder's true weights the sweeps alone stop at 1.01 × the true volume, the
+  /// joint steps reach it). Each is an LP with H² unknowns, so they run only for H ≤ joint_max_handles.
+  /// 0 = none. Range [0, 100000].
   int joint_steps = 50;
+  /// Largest H for which the joint steps run (measured: one step takes ~0.01 s at H = 4 but 15–60 s at H = 30 on
+  /// horse-gallop). Range [2, inf).
+  int joint_max_handles = 12;
 };
 
 struct SimplexResult {
