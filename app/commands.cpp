@@ -130,10 +130,15 @@ class StagedDirectory {
   bool committed_ = false;
 };
 
-/// Progress printer for the library's callback; throws Interrupted on Ctrl-C.
-ProgressCallback make_progress(bool quiet) {
-  return [quiet](const Progress& p) {
+/// Progress printer for the library's callback; throws Interrupted on Ctrl-C, and asks the library to stop (it then
+/// returns its best result so far) once `deadline` has passed, setting `timed_out`.
+ProgressCallback make_progress(bool quiet, std::chrono::steady_clock::time_point deadline, bool* timed_out) {
+  return [=](const Progress& p) {
     if (g_interrupted) throw Interrupted{};
+    if (timed_out && std::chrono::steady_clock::now() > deadline) {
+      *timed_out = true;
+      return false;
+    }
     if (quiet) return true;
     if (p.error >= 0)
       std::fprintf(stderr, "[%-17s] %-44s E_RMS %-10.5g %7.2f s\n", p.stage.c_str(), p.message.c_str(), p.error,
@@ -196,7 +201,16 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       std::fprintf(stderr, "[read             ] %d vertices, %d faces, %d poses, %d handles %20.2f s\n", n,
                    static_cast<int>(animation.faces.rows()), P, args.options.handles, seconds_read);
 
-    const FitResult result = fit(animation, args.options, make_progress(common.quiet));
+    bool timed_out = false;
+    const auto deadline = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                        std::chrono::duration<double>(args.time_limit));
+    FitResult result =
+        fit(animation, args.options, make_progress(common.quiet, deadline, args.time_limit > 0 ? &timed_out : nullptr));
+    if (timed_out)
+      result.warnings.push_back("--time-limit " + std::to_string(args.time_limit) +
+                                " s reached: wrote the best rig found so far (E_RMS " +
+                                std::to_string(result.metrics.e_rms) + ")");
+    for (const auto& w : result.warnings) std::fprintf(stderr, "hyperskin: warning: %s\n", w.c_str());
     const Rig& rig = result.rig;
 
     t = std::chrono::steady_clock::now();
@@ -229,6 +243,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
           {"last_pose", animation.pose_names.back()}}},
         {"parameters",
          {{"handles", o.handles},
+          {"time_limit", args.time_limit},
           {"threads", omp_get_max_threads()},
           {"vertex_transforms",
            {{"normal_weight", o.vertex_transforms.normal_weight},
@@ -263,6 +278,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
           {"e_rms_history", result.flat_history}}},
         {"simplex", {{"sweeps", result.simplex_sweeps}}},
         {"stopped_early", result.stopped_early},
+        {"warnings", result.warnings},
         {"metrics", metrics_json(result.metrics, rig, n, P)}};
     write_text(out.file("report.json"), report.dump(2) + "\n");
     out.commit();

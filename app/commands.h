@@ -31,6 +31,7 @@ struct FitArgs {
   std::string out;                 ///< output directory
   bool write_poses = false;
   bool force = false;
+  double time_limit = 0;  ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
   FitOptions options;
 };
 

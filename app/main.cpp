@@ -14,14 +14,17 @@ int main(int argc, char** argv) {
                "mesh animation by linear blend skinning.\n\n"
                "Exit codes: 0 ok, 2 bad option, 3 bad input file, 4 cannot read/write, 5 solver failure, 130 Ctrl-C."};
   cli.require_subcommand(1);
-  cli.fallthrough();  // --threads and --quiet may also follow the command
   CommonArgs common;
-  cli.add_option("--threads", common.threads, "Threads to use (0 = all cores)")->capture_default_str();
-  cli.add_flag("-q,--quiet", common.quiet, "No progress output on stderr");
+  // Every command takes these, so that each command's --help lists them.
+  auto add_common = [&](CLI::App* cmd) {
+    cmd->add_option("--threads", common.threads, "Threads to use (0 = all cores)")->capture_default_str();
+    cmd->add_flag("-q,--quiet", common.quiet, "No progress output on stderr");
+  };
 
   // ---- fit
   FitArgs fit;
   CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
+  add_common(fit_cmd);
   fit_cmd->add_option("poses", fit.poses, "Pose OBJ files, or directories of them (natural order: 2.obj < 10.obj)")
       ->required();
   fit_cmd->add_option("--rest", fit.rest, "Rest-pose OBJ (default: the first pose is the rest pose)");
@@ -31,6 +34,9 @@ int main(int argc, char** argv) {
       ->required();
   fit_cmd->add_flag("--write-poses", fit.write_poses, "Also write the reconstructed poses to OUT/poses/*.obj");
   fit_cmd->add_flag("--force", fit.force, "Replace --out if it exists and is not empty");
+  fit_cmd->add_option("--time-limit", fit.time_limit,
+                      "Seconds; when reached, write the best rig found so far with a warning (0 = no limit)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   auto& vt = fit.options.vertex_transforms;
   fit_cmd->add_option("--normal-weight", vt.normal_weight,
                       "Step 1: weight of the virtual points along the normal (0 = plain one-ring, as the authors)")
@@ -74,6 +80,7 @@ int main(int argc, char** argv) {
   // ---- eval
   EvalArgs eval;
   CLI::App* eval_cmd = cli.add_subcommand("eval", "Measure a rig (weights.npy, transforms.npy) against an animation");
+  add_common(eval_cmd);
   eval_cmd->add_option("poses", eval.poses, "Pose OBJ files or directories")->required();
   eval_cmd->add_option("--rest", eval.rest, "Rest-pose OBJ (default: the first pose)");
   eval_cmd->add_option("--rig", eval.rig, "Directory written by 'hyperskin fit'")->required();
@@ -82,6 +89,7 @@ int main(int argc, char** argv) {
   // ---- example
   ExampleArgs example;
   CLI::App* ex_cmd = cli.add_subcommand("example", "Write a built-in synthetic animation (a tube bent by bones)");
+  add_common(ex_cmd);
   ex_cmd->add_option("out", example.out, "Directory for rest.obj and poses/*.obj")->required();
   ex_cmd->add_option("--bones", example.synthetic.handles, "Bones that deform the tube")
       ->capture_default_str()->check(CLI::Range(1, 64));

@@ -280,6 +280,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   FlatSolver::State best;
   double best_fraction = 0;
   for (double fraction : fractions) {
+    if (stop && best.flat.size() > 0) break;
     const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
     FlatSolver::State s = solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
     step = 2.0;

@@ -38,6 +38,12 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   if (!animation.rest.allFinite() || !animation.poses.allFinite())
     throw Error(ErrorCode::InvalidInput, "the animation has NaN or infinite coordinates");
 
+  FitResult result;
+  if (H > 3 * P + 1)
+    result.warnings.push_back("--handles " + std::to_string(H) + " is more than the " + std::to_string(3 * P + 1) +
+                              " handles that " + std::to_string(P) + " poses can tell apart (3P + 1); the extra " +
+                              "handles are redundant. Try --handles " + std::to_string(3 * P + 1) + " or fewer.");
+
   bool stop = false;
   auto relay = [&](const Progress& event) {
     if (progress && !progress(event)) stop = true;
@@ -54,7 +60,6 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   unit.faces = animation.faces;
   unit.poses = (animation.poses - centre.replicate(P, n)) / scale;
 
-  FitResult result;
   auto t = std::chrono::steady_clock::now();
   const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms);
   result.seconds_vertex_transforms = seconds_since(t);

@@ -31,7 +31,7 @@ class Cli : public ::testing::Test {
     fs::remove_all(dir_);
     fs::create_directories(dir_);
     // A small built-in example: rest.obj and poses/.
-    ASSERT_EQ(run("-q example " + q(dir_ / "anim") + " --bones 3 --poses 5").code, 0);
+    ASSERT_EQ(run("example -q " + q(dir_ / "anim") + " --bones 3 --poses 5").code, 0);
   }
   void TearDown() override { fs::remove_all(dir_); }
 
@@ -47,7 +47,7 @@ class Cli : public ::testing::Test {
   }
 
   std::string fit_args(const fs::path& out) {
-    return "-q fit --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses");
+    return "fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses");
   }
 
   fs::path dir_;
@@ -84,7 +84,7 @@ TEST_F(Cli, FitWritesTheRigAndEvalMeasuresIt) {
 
 TEST_F(Cli, MissingFileIsAnIoErrorNamingIt) {
   const fs::path out = dir_ / "rig";
-  const RunResult r = run("-q fit --rest " + q(dir_ / "nope.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses"));
+  const RunResult r = run("fit -q --rest " + q(dir_ / "nope.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses"));
   EXPECT_EQ(r.code, 4);
   EXPECT_NE(r.err.find("nope.obj"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -110,7 +110,7 @@ TEST_F(Cli, NanCoordinatesAreRejected) {
 
 TEST_F(Cli, FewerThanOneHandleIsAUsageError) {
   const fs::path out = dir_ / "rig";
-  const RunResult r = run("-q fit --rest " + q(dir_ / "anim/rest.obj") + " -H 0 -o " + q(out) + " " + q(dir_ / "anim/poses"));
+  const RunResult r = run("fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 0 -o " + q(out) + " " + q(dir_ / "anim/poses"));
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("handles"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -135,6 +135,25 @@ TEST_F(Cli, ExistingNonEmptyOutputNeedsForce) {
   EXPECT_TRUE(fs::exists(out / "weights.npy"));
 }
 
+TEST_F(Cli, TimeLimitWritesTheBestRigSoFarWithAWarning) {
+  const fs::path out = dir_ / "rig";
+  const RunResult r = run("fit --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " --time-limit 0.000001 " +
+                          q(dir_ / "anim/poses"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: --time-limit"), std::string::npos) << r.err;
+  const auto w = hyperskin::io::read_npy((out / "weights.npy").string());
+  EXPECT_EQ(w.shape, (std::vector<std::int64_t>{48 * 24, 3}));
+}
+
+TEST_F(Cli, TooManyHandlesForThePosesGivesAWarningWithASuggestion) {
+  // 5 poses determine at most 3·5 + 1 = 16 handles.
+  const fs::path out = dir_ / "rig";
+  const RunResult r = run("fit --rest " + q(dir_ / "anim/rest.obj") + " -H 17 -o " + q(out) + " --flat-max-iters 3 " +
+                          q(dir_ / "anim/poses"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("Try --handles 16"), std::string::npos) << r.err;
+}
+
 TEST_F(Cli, HelpDocumentsEveryFitOption) {
   const fs::path help = dir_ / "help.txt";
   ASSERT_EQ(std::system((std::string(HYPERSKIN_CLI) + " fit --help > " + q(help)).c_str()), 0);
@@ -142,6 +161,7 @@ TEST_F(Cli, HelpDocumentsEveryFitOption) {
   std::stringstream s;
   s << f.rdbuf();
   for (const char* opt : {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol",
-                          "--simplex-max-sweeps", "--normal-weight", "--start-fraction"})
+                          "--simplex-max-sweeps", "--normal-weight", "--start-fraction", "--time-limit",
+                          "--threads", "--quiet"})
     EXPECT_NE(s.str().find(opt), std::string::npos) << opt;
 }

@@ -28,6 +28,7 @@ struct FitResult {
   double flat_e_rms = 0;         ///< E_RMS of the projection onto the flat (Step 3 keeps it)
   std::vector<double> flat_history;  ///< E_RMS after each Step 2 iteration
   bool stopped_early = false;    ///< the progress callback asked to stop
+  std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };
 
 /// Fits a rig with options.handles handles to the animation. Works internally in coordinates centred on the rest
