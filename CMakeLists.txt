@@ -44,6 +44,7 @@ add_library(hyperskin_io
   src/io/npy.cpp
   src/io/dmat.cpp
   src/io/skin_txt.cpp
+  src/io/detail/text_file.cpp
 )
 add_library(hyperskin::io ALIAS hyperskin_io)
 target_include_directories(hyperskin_io PUBLIC include)

@@ -3,58 +3,22 @@
 #include <hyperskin/types.h>
 
 #include <filesystem>
-#include <fstream>
-#include <random>
 #include <string>
 #include <vector>
+
+#include "test_util.h"
 
 namespace {
 
 namespace fs = std::filesystem;
-using hyperskin::Error;
 using hyperskin::ErrorCode;
 using namespace hyperskin::io;
-
-/// A fresh directory under the system temp directory, removed with everything in it at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = fs::temp_directory_path() / ("hyperskin_dmat_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
-
-void write_text(const std::string& path, const std::string& content) {
-  std::ofstream out(path, std::ios::binary);
-  out << content;
-}
-
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const Error& e) {
-    const std::string what = e.what();
-    EXPECT_EQ(e.code(), code) << what;
-    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
-    for (const std::string& needle : needles) EXPECT_NE(what.find(needle), std::string::npos) << what;
-  }
-}
+using namespace hyperskin::test;
 
 TEST(ReadDmat, ColumnMajor) {
   TempDir dir;
   const std::string path = dir.file("m.dmat");
-  write_text(path, "2 3\r\n1\r\n2\r\n3\r\n4 5\t6\r\n");  // 2 columns, 3 rows
+  write_file(path, "2 3\r\n1\r\n2\r\n3\r\n4 5\t6\r\n");  // 2 columns, 3 rows
   const Eigen::MatrixXd m = read_dmat(path);
   ASSERT_EQ(m.rows(), 3);
   ASSERT_EQ(m.cols(), 2);
@@ -62,7 +26,7 @@ TEST(ReadDmat, ColumnMajor) {
   expected << 1, 4, 2, 5, 3, 6;
   EXPECT_EQ(m, expected);
 
-  write_text(path, "0 0\n");
+  write_file(path, "0 0\n");
   EXPECT_EQ(read_dmat(path).size(), 0);
 }
 
@@ -71,7 +35,7 @@ TEST(ReadDmat, Errors) {
   const std::string path = dir.file("bad.dmat");
   const auto check = [&](const std::string& content, const std::string& needle) {
     SCOPED_TRACE(content);
-    write_text(path, content);
+    write_file(path, content);
     expect_error([&] { read_dmat(path); }, ErrorCode::InvalidInput, {path, needle});
   };
   check("", "bad DMAT header");
@@ -92,7 +56,7 @@ TEST(ReadTmat, TransposedBlocks) {
   TempDir dir;
   const std::string path = dir.file("t.Tmat");
   // Handle 0: identity with translation (7, 8, 9). Handle 1: B(c, k) = 10c + k.
-  write_text(path,
+  write_file(path,
              "1 0 0\n0 1 0\n0 0 1\n7 8 9\n"
              " 0  1  2\n10 11 12\n20 21 22\n30 31 32\n");
   const auto transforms = read_tmat(path);
@@ -107,11 +71,11 @@ TEST(ReadTmat, TransposedBlocks) {
 TEST(ReadTmat, Errors) {
   TempDir dir;
   const std::string path = dir.file("bad.Tmat");
-  write_text(path, "1 0 0\n0 1 0\n0 0 1\n");
+  write_file(path, "1 0 0\n0 1 0\n0 0 1\n");
   expect_error([&] { read_tmat(path); }, ErrorCode::InvalidInput, {path, "not a multiple of 12"});
-  write_text(path, "");
+  write_file(path, "");
   expect_error([&] { read_tmat(path); }, ErrorCode::InvalidInput, {path, "no transforms"});
-  write_text(path, "1 0 0\n0 1 0\n0 0 1\n0 0 zero\n");
+  write_file(path, "1 0 0\n0 1 0\n0 0 1\n0 0 zero\n");
   expect_error([&] { read_tmat(path); }, ErrorCode::InvalidInput, {path + ":4:", "'zero'"});
   expect_error([&] { read_tmat(dir.file("missing.Tmat")); }, ErrorCode::Io, {dir.file("missing.Tmat")});
 }

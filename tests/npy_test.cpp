@@ -3,47 +3,18 @@
 #include <hyperskin/types.h>
 
 #include <cstring>
-#include <filesystem>
-#include <fstream>
-#include <iterator>
 #include <random>
 #include <string>
 #include <vector>
 
+#include "test_util.h"
+
 namespace {
 
-namespace fs = std::filesystem;
 using hyperskin::Error;
 using hyperskin::ErrorCode;
 using namespace hyperskin::io;
-
-/// A fresh directory under the system temp directory, removed with everything in it at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = fs::temp_directory_path() / ("hyperskin_npy_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
-
-std::string read_bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
-
-void write_bytes(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  out << bytes;
-}
+using namespace hyperskin::test;
 
 /// A version 1.0 .npy file with the given header dict (padded like numpy) and raw data bytes.
 std::string npy_bytes(std::string dict, const std::string& data) {
@@ -63,25 +34,12 @@ std::string raw(const std::vector<T>& values) {
   return std::string(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(T));
 }
 
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const Error& e) {
-    const std::string what = e.what();
-    EXPECT_EQ(e.code(), code) << what;
-    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
-    for (const std::string& needle : needles) EXPECT_NE(what.find(needle), std::string::npos) << what;
-  }
-}
-
 TEST(Npy, HeaderLayout) {
   TempDir dir;
   const std::string path = dir.file("a.npy");
   const std::vector<double> data = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
   write_npy(path, {3, 4}, data.data());
-  const std::string bytes = read_bytes(path);
+  const std::string bytes = read_file(path);
   ASSERT_GE(bytes.size(), 10u);
   EXPECT_EQ(bytes.substr(0, 8), std::string("\x93NUMPY\x01\x00", 8));
   const std::size_t header_length = static_cast<unsigned char>(bytes[8]) | static_cast<unsigned char>(bytes[9]) << 8;
@@ -116,16 +74,16 @@ TEST(Npy, ShapeText) {
   const std::string path = dir.file("a.npy");
   const double x[5] = {1, 2, 3, 4, 5};
   write_npy(path, {5}, x);
-  EXPECT_NE(read_bytes(path).find("'shape': (5,), }"), std::string::npos);
+  EXPECT_NE(read_file(path).find("'shape': (5,), }"), std::string::npos);
   write_npy(path, {}, x);
-  EXPECT_NE(read_bytes(path).find("'shape': (), }"), std::string::npos);
+  EXPECT_NE(read_file(path).find("'shape': (), }"), std::string::npos);
 }
 
 TEST(Npy, ReadsFloat32AndFortranOrder) {
   TempDir dir;
   const std::string path = dir.file("a.npy");
-  write_bytes(path, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2), }",
-                              raw(std::vector<float>{1.5f, -2, 3, 0.25f})));
+  write_file(path, npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2), }",
+                             raw(std::vector<float>{1.5f, -2, 3, 0.25f})));
   NpyArray array = read_npy(path);
   EXPECT_EQ(array.shape, (std::vector<std::int64_t>{2, 2}));
   EXPECT_EQ(array.data, (std::vector<double>{1.5, -2, 3, 0.25}));
@@ -135,7 +93,7 @@ TEST(Npy, ReadsFloat32AndFortranOrder) {
   for (int c = 0; c < 2; ++c)
     for (int b = 0; b < 3; ++b)
       for (int a = 0; a < 2; ++a) fortran.push_back(100 * a + 10 * b + c);
-  write_bytes(path, npy_bytes("{'descr': '<f8', 'fortran_order': True, 'shape': (2, 3, 2), }", raw(fortran)));
+  write_file(path, npy_bytes("{'descr': '<f8', 'fortran_order': True, 'shape': (2, 3, 2), }", raw(fortran)));
   array = read_npy(path);
   std::vector<double> c_order;
   for (int a = 0; a < 2; ++a)
@@ -144,8 +102,8 @@ TEST(Npy, ReadsFloat32AndFortranOrder) {
   EXPECT_EQ(array.data, c_order);
 
   // Tolerated variants: key order, double quotes, Python 2 longs, no trailing comma.
-  write_bytes(path, npy_bytes("{\"shape\": (2L, 1L), \"fortran_order\": False, \"descr\": \"<f8\"}",
-                              raw(std::vector<double>{7, 8})));
+  write_file(path, npy_bytes("{\"shape\": (2L, 1L), \"fortran_order\": False, \"descr\": \"<f8\"}",
+                             raw(std::vector<double>{7, 8})));
   array = read_npy(path);
   EXPECT_EQ(array.shape, (std::vector<std::int64_t>{2, 1}));
   EXPECT_EQ(array.data, (std::vector<double>{7, 8}));
@@ -158,7 +116,7 @@ TEST(Npy, Errors) {
   const std::string six = raw(std::vector<double>(6, 1.0));
   const auto check = [&](const std::string& bytes, const std::string& needle) {
     SCOPED_TRACE(needle);
-    write_bytes(path, bytes);
+    write_file(path, bytes);
     expect_error([&] { read_npy(path); }, ErrorCode::InvalidInput, {path, needle});
   };
   check("", "bad magic");
@@ -191,7 +149,7 @@ TEST(Npy, RandomGarbageNeverCrashes) {
   for (int trial = 0; trial < 500; ++trial) {
     std::string bytes = valid.substr(0, rng() % (valid.size() + 1));
     for (int flips = rng() % 4; flips > 0 && !bytes.empty(); --flips) bytes[rng() % bytes.size()] = rng() % 256;
-    write_bytes(path, bytes);
+    write_file(path, bytes);
     try {
       const NpyArray array = read_npy(path);
       std::size_t count = 1;

@@ -8,56 +8,21 @@
 #include <string>
 #include <vector>
 
+#include "test_util.h"
+
 namespace {
 
 namespace fs = std::filesystem;
 using hyperskin::Error;
 using hyperskin::ErrorCode;
 using namespace hyperskin::io;
-
-/// A fresh directory under the system temp directory, removed with everything in it at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = fs::temp_directory_path() / ("hyperskin_obj_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
-
-void write_text(const std::string& path, const std::string& content) {
-  std::ofstream out(path, std::ios::binary);
-  out << content;
-}
-
-/// Runs f, expecting an Error with the given code whose one-line message contains every needle.
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const Error& e) {
-    const std::string what = e.what();
-    EXPECT_EQ(e.code(), code) << what;
-    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
-    for (const std::string& needle : needles) EXPECT_NE(what.find(needle), std::string::npos) << what;
-  }
-}
+using namespace hyperskin::test;
 
 const std::string kTriangle = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
 
 ObjMesh read_text(const TempDir& dir, const std::string& content) {
   const std::string path = dir.file("mesh.obj");
-  write_text(path, content);
+  write_file(path, content);
   return read_obj(path);
 }
 
@@ -136,7 +101,7 @@ TEST(ReadObj, Errors) {
   const std::string path = dir.file("bad.obj");
   const auto check = [&](const std::string& content, ErrorCode code, std::vector<std::string> needles) {
     SCOPED_TRACE(content);
-    write_text(path, content);
+    write_file(path, content);
     needles.push_back(path);
     expect_error([&] { read_obj(path); }, code, needles);
   };
@@ -170,7 +135,7 @@ TEST(ReadObj, RandomGarbageNeverCrashes) {
   for (int trial = 0; trial < 300; ++trial) {
     std::string text(rng() % 200, ' ');
     for (char& ch : text) ch = alphabet[rng() % alphabet.size()];
-    write_text(path, text);
+    write_file(path, text);
     try {
       const ObjMesh mesh = read_obj(path);
       EXPECT_GT(mesh.vertices.rows(), 0);
@@ -243,7 +208,7 @@ TEST(NaturalLess, NumericAware) {
 TEST(ListObjFiles, NaturalOrderCaseInsensitiveRegularFilesOnly) {
   TempDir dir;
   for (const char* name : {"10.obj", "2.obj", "1.OBJ", "notes.txt", "3.obj.bak"})
-    write_text(dir.file(name), "v 0 0 0\n");
+    write_file(dir.file(name), "v 0 0 0\n");
   fs::create_directory(dir.file("4.obj"));  // a directory, not a mesh
   const std::vector<std::string> files = list_obj_files(dir.path().string());
   EXPECT_EQ(files, (std::vector<std::string>{dir.file("1.OBJ"), dir.file("2.obj"), dir.file("10.obj")}));
@@ -252,7 +217,7 @@ TEST(ListObjFiles, NaturalOrderCaseInsensitiveRegularFilesOnly) {
 TEST(ListObjFiles, Errors) {
   TempDir dir;
   expect_error([&] { list_obj_files(dir.file("missing")); }, ErrorCode::Io, {dir.file("missing")});
-  write_text(dir.file("a.txt"), "");
+  write_file(dir.file("a.txt"), "");
   expect_error([&] { list_obj_files(dir.file("a.txt")); }, ErrorCode::Io, {dir.file("a.txt")});
   expect_error([&] { list_obj_files(dir.path().string()); }, ErrorCode::InvalidInput, {dir.path().string()});
 }
@@ -304,7 +269,7 @@ TEST(ReadAnimation, Errors) {
   write_pose(dir.file("rest.obj"), 0);
   write_pose(dir.file("1.obj"), 1);
   write_pose(dir.file("2.obj"), 2, 4);
-  write_text(dir.file("3.obj"), "v 0 0 0\nv 1 1 x\n");
+  write_file(dir.file("3.obj"), "v 0 0 0\nv 1 1 x\n");
   expect_error(
       [&] {
         read_animation(dir.file("rest.obj"), {dir.file("1.obj"), dir.file("2.obj")});

@@ -1,62 +1,20 @@
 #include <gtest/gtest.h>
 #include <hyperskin/io/skin_txt.h>
 
-#include <filesystem>
-#include <fstream>
-#include <iterator>
 #include <limits>
 #include <random>
 #include <string>
 #include <vector>
 
+#include "test_util.h"
+
 namespace {
 
-namespace fs = std::filesystem;
 using hyperskin::Error;
 using hyperskin::ErrorCode;
 using hyperskin::Rig;
 using namespace hyperskin::io;
-
-/// A fresh directory under the system temp directory, removed with everything in it at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = fs::temp_directory_path() / ("hyperskin_skin_txt_test_" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  fs::path path_;
-};
-
-void write_text(const std::string& path, const std::string& content) {
-  std::ofstream out(path, std::ios::binary);
-  out << content;
-}
-
-std::string read_text(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
-
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const Error& e) {
-    const std::string what = e.what();
-    EXPECT_EQ(e.code(), code) << what;
-    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
-    for (const std::string& needle : needles) EXPECT_NE(what.find(needle), std::string::npos) << what;
-  }
-}
+using namespace hyperskin::test;
 
 /// A random rig: N vertices, H handles, P poses, each vertex with weights on up to 3 handles summing to 1.
 Rig random_rig(int num_vertices, int num_handles, int num_poses, unsigned seed) {
@@ -93,7 +51,7 @@ TEST(SkinTxt, WrittenLayout) {
   rig.transforms = Eigen::MatrixXd::Zero(12, 2);  // P = 1
   for (int e = 0; e < 12; ++e) rig.transforms(e, 1) = e + 0.5;
   write_skin_txt(path, rig, {"hello"});
-  const std::string text = read_text(path);
+  const std::string text = read_file(path);
   EXPECT_EQ(text.rfind("#", 0), 0u);
   EXPECT_NE(text.find("\n# hello\n"), std::string::npos) << text;
   EXPECT_NE(text.find("*BONEANIMATION, BONEINDEX=0, NFRAMES=1\n0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 1\n"), std::string::npos)
@@ -127,7 +85,7 @@ TEST(SkinTxt, ReadsAuthorsStyle) {
   const std::string path = dir.file("skin.txt");
   // The layout of SSDR and the hyperskinning authors' writer: an *OBJFILENAME section, separator lines after each
   // block, zero weights listed, single spaces or tabs, CRLF line ends.
-  write_text(path,
+  write_file(path,
              "#####################################################\r\n"
              "# (C) someone\r\n"
              "#\r\n"
@@ -169,10 +127,10 @@ TEST(SkinTxt, Errors) {
   const std::string weights = "*VERTEXWEIGHTS, NVERTICES=2\n0  0 1\n1  1 1\n";
   const auto check = [&](const std::string& content, const std::string& needle) {
     SCOPED_TRACE(content);
-    write_text(path, content);
+    write_file(path, content);
     expect_error([&] { read_skin_txt(path); }, ErrorCode::InvalidInput, {path, needle});
   };
-  write_text(path, bone0 + bone1 + weights);
+  write_file(path, bone0 + bone1 + weights);
   EXPECT_EQ(read_skin_txt(path).num_handles(), 2);  // the pieces are valid together
 
   check("", "no *BONEANIMATION");
@@ -224,14 +182,14 @@ TEST(SkinTxt, RandomGarbageNeverCrashes) {
   TempDir dir;
   const std::string path = dir.file("skin.txt");
   write_skin_txt(path, random_rig(5, 3, 2, 9), {"x"});
-  const std::string valid = read_text(path);
+  const std::string valid = read_file(path);
   std::mt19937 rng(13);
   const std::string alphabet = "*#=, \n0123456789.-eBONEANIMATIONVERTEXWEIGHTS";
   for (int trial = 0; trial < 500; ++trial) {
     std::string text = valid.substr(0, rng() % (valid.size() + 1));
     for (int edits = rng() % 4; edits > 0 && !text.empty(); --edits)
       text[rng() % text.size()] = alphabet[rng() % alphabet.size()];
-    write_text(path, text);
+    write_file(path, text);
     try {
       const Rig rig = read_skin_txt(path);
       EXPECT_EQ(rig.transforms.cols(), rig.weights.cols());

@@ -1,62 +1,21 @@
 #include <hyperskin/io/dmat.h>
 #include <hyperskin/types.h>
 
-#include <algorithm>
-#include <cerrno>
 #include <charconv>
-#include <cmath>
-#include <cstdio>
-#include <filesystem>
-#include <memory>
 #include <string_view>
 #include <system_error>
+
+#include "detail/text_file.h"
 
 namespace hyperskin::io {
 
 namespace {
 
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
-
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
-/// The whole file as bytes. Reads straight into a buffer of the file's size, then on to the end in chunks, so that a
-/// file that grew meanwhile or a special file without a size still reads correctly; directories fail as read errors.
-std::string read_whole_file(const std::string& path) {
-  FilePtr file(std::fopen(path.c_str(), "rb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for reading (" + errno_text(errno) + ")");
-  std::string data;
-  std::error_code ec;
-  if (const auto size = std::filesystem::file_size(path, ec); !ec && size > 0) {
-    data.resize(static_cast<std::size_t>(size));
-    data.resize(std::fread(data.data(), 1, data.size(), file.get()));
-  }
-  char chunk[1 << 16];
-  std::size_t n;
-  while ((n = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) data.append(chunk, n);
-  if (std::ferror(file.get())) throw Error(ErrorCode::Io, path + ": read error (" + errno_text(errno) + ")");
-  return data;
-}
-
-/// A token for an error message: at most 40 characters, control and non-ASCII bytes shown as '?'.
-std::string quoted(std::string_view token) {
-  constexpr std::size_t kMax = 40;
-  std::string out = "'";
-  for (std::size_t k = 0; k < std::min(token.size(), kMax); ++k) {
-    const unsigned char ch = static_cast<unsigned char>(token[k]);
-    out += (ch >= 0x20 && ch < 0x7f) ? static_cast<char>(ch) : '?';
-  }
-  if (token.size() > kMax) out += "...";
-  return out + "'";
-}
-
-[[noreturn]] void parse_error(const std::string& path, long line, const std::string& what) {
-  throw Error(ErrorCode::InvalidInput, path + ":" + std::to_string(line) + ": " + what);
-}
-
-bool is_blank(char ch) { return ch == ' ' || ch == '\t' || ch == '\r' || ch == '\v' || ch == '\f'; }
+using detail::is_blank;
+using detail::parse_error;
+using detail::parse_number;
+using detail::quoted;
+using detail::read_whole_file;
 
 /// Splits text into whitespace-separated tokens, calling on_token(token, line_number) for each.
 template <class OnToken>
@@ -75,16 +34,6 @@ void for_each_token(std::string_view text, long first_line, OnToken&& on_token) 
       on_token(text.substr(begin, pos - begin), line);
     }
   }
-}
-
-/// Parses a whole token as a finite double, or throws naming the file and line.
-double parse_number(const std::string& path, long line, std::string_view token) {
-  if (token.size() > 1 && token[0] == '+' && token[1] != '-' && token[1] != '+') token.remove_prefix(1);
-  double value = 0.0;
-  const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
-  if (ec != std::errc() || end != token.data() + token.size() || !std::isfinite(value))
-    parse_error(path, line, "malformed number " + quoted(token));
-  return value;
 }
 
 /// Every number in text (which starts at line first_line of path).

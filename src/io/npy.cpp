@@ -2,57 +2,25 @@
 #include <hyperskin/types.h>
 
 #include <bit>
-#include <cerrno>
 #include <charconv>
-#include <cstdio>
 #include <cstring>
-#include <filesystem>
-#include <memory>
 #include <string_view>
 #include <system_error>
+
+#include "detail/text_file.h"
 
 namespace hyperskin::io {
 
 namespace {
+
+using detail::read_whole_file;
+using detail::write_whole_file;
 
 // The .npy data is little-endian and we copy it as is.
 static_assert(std::endian::native == std::endian::little, "npy I/O assumes a little-endian host");
 
 constexpr std::string_view kMagic = "\x93NUMPY";
 constexpr std::size_t kHeaderAlignment = 64;  // numpy pads the header so that the data starts 64-byte aligned
-
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
-
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
-/// The whole file as bytes. Reads straight into a buffer of the file's size, then on to the end in chunks, so that a
-/// file that grew meanwhile or a special file without a size still reads correctly; directories fail as read errors.
-std::string read_whole_file(const std::string& path) {
-  FilePtr file(std::fopen(path.c_str(), "rb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for reading (" + errno_text(errno) + ")");
-  std::string data;
-  std::error_code ec;
-  if (const auto size = std::filesystem::file_size(path, ec); !ec && size > 0) {
-    data.resize(static_cast<std::size_t>(size));
-    data.resize(std::fread(data.data(), 1, data.size(), file.get()));
-  }
-  char chunk[1 << 16];
-  std::size_t n;
-  while ((n = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) data.append(chunk, n);
-  if (std::ferror(file.get())) throw Error(ErrorCode::Io, path + ": read error (" + errno_text(errno) + ")");
-  return data;
-}
-
-void write_whole_file(const std::string& path, const std::string& content) {
-  FilePtr file(std::fopen(path.c_str(), "wb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for writing (" + errno_text(errno) + ")");
-  const bool written = std::fwrite(content.data(), 1, content.size(), file.get()) == content.size();
-  const bool closed = std::fclose(file.release()) == 0;  // fclose flushes: a full disk may only show up here
-  if (!written || !closed) throw Error(ErrorCode::Io, path + ": write error (" + errno_text(errno) + ")");
-}
 
 std::uint32_t read_le(const std::string& bytes, std::size_t offset, int width) {
   std::uint32_t value = 0;

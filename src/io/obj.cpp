@@ -2,17 +2,16 @@
 
 #include <algorithm>
 #include <cctype>
-#include <cerrno>
 #include <charconv>
 #include <climits>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
 #include <exception>
 #include <filesystem>
-#include <memory>
 #include <string_view>
 #include <system_error>
+
+#include "detail/text_file.h"
 
 namespace hyperskin::io {
 
@@ -20,60 +19,17 @@ namespace {
 
 namespace fs = std::filesystem;
 
+using detail::is_blank;
+using detail::parse_error;
+using detail::pop_line;
+using detail::quoted;
+using detail::read_whole_file;
+using detail::strip_comment;
+using detail::strip_plus;
+using detail::write_whole_file;
+
 using RowMajorX3d = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 using RowMajorX3i = Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>;
-
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
-
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
-/// The whole file as bytes. Reads straight into a buffer of the file's size, then on to the end in chunks, so that a
-/// file that grew meanwhile or a special file without a size still reads correctly; directories fail as read errors.
-std::string read_whole_file(const std::string& path) {
-  FilePtr file(std::fopen(path.c_str(), "rb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for reading (" + errno_text(errno) + ")");
-  std::string data;
-  std::error_code ec;
-  if (const auto size = fs::file_size(path, ec); !ec && size > 0) {
-    data.resize(static_cast<std::size_t>(size));
-    data.resize(std::fread(data.data(), 1, data.size(), file.get()));
-  }
-  char chunk[1 << 16];
-  std::size_t n;
-  while ((n = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) data.append(chunk, n);
-  if (std::ferror(file.get())) throw Error(ErrorCode::Io, path + ": read error (" + errno_text(errno) + ")");
-  return data;
-}
-
-void write_whole_file(const std::string& path, const std::string& content) {
-  FilePtr file(std::fopen(path.c_str(), "wb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for writing (" + errno_text(errno) + ")");
-  const bool written = std::fwrite(content.data(), 1, content.size(), file.get()) == content.size();
-  // fclose flushes, so a full disk may only show up here.
-  const bool closed = std::fclose(file.release()) == 0;
-  if (!written || !closed) throw Error(ErrorCode::Io, path + ": write error (" + errno_text(errno) + ")");
-}
-
-/// A token for an error message: at most 40 characters, control and non-ASCII bytes shown as '?'.
-std::string quoted(std::string_view token) {
-  constexpr std::size_t kMax = 40;
-  std::string out = "'";
-  for (std::size_t k = 0; k < std::min(token.size(), kMax); ++k) {
-    const unsigned char ch = static_cast<unsigned char>(token[k]);
-    out += (ch >= 0x20 && ch < 0x7f) ? static_cast<char>(ch) : '?';
-  }
-  if (token.size() > kMax) out += "...";
-  return out + "'";
-}
-
-[[noreturn]] void parse_error(const std::string& path, long line, const std::string& what) {
-  throw Error(ErrorCode::InvalidInput, path + ":" + std::to_string(line) + ": " + what);
-}
-
-bool is_blank(char ch) { return ch == ' ' || ch == '\t' || ch == '\r' || ch == '\v' || ch == '\f'; }
 
 /// Pops the next whitespace-separated token off the front of line; empty when none is left.
 std::string_view next_token(std::string_view& line) {
@@ -83,12 +39,6 @@ std::string_view next_token(std::string_view& line) {
   while (end < line.size() && !is_blank(line[end])) ++end;
   const std::string_view token = line.substr(begin, end - begin);
   line.remove_prefix(end);
-  return token;
-}
-
-/// from_chars rejects a leading '+', which some exporters write.
-std::string_view strip_plus(std::string_view token) {
-  if (token.size() > 1 && token[0] == '+' && token[1] != '-' && token[1] != '+') token.remove_prefix(1);
   return token;
 }
 
@@ -172,10 +122,7 @@ ObjMesh read_obj(const std::string& path) {
   long line_no = 0;
   while (!rest.empty()) {
     ++line_no;
-    const std::size_t newline = rest.find('\n');
-    std::string_view line = rest.substr(0, newline);
-    rest.remove_prefix(newline == std::string_view::npos ? rest.size() : newline + 1);
-    if (const std::size_t hash = line.find('#'); hash != std::string_view::npos) line = line.substr(0, hash);
+    std::string_view line = strip_comment(pop_line(rest));
 
     const std::string_view keyword = next_token(line);
     if (keyword == "v") {

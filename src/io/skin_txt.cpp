@@ -1,97 +1,27 @@
 #include <hyperskin/io/skin_txt.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <charconv>
 #include <climits>
 #include <cmath>
-#include <cstdio>
-#include <filesystem>
-#include <memory>
 #include <string_view>
 #include <system_error>
+
+#include "detail/text_file.h"
 
 namespace hyperskin::io {
 
 namespace {
 
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
-
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
-/// The whole file as bytes. Reads straight into a buffer of the file's size, then on to the end in chunks, so that a
-/// file that grew meanwhile or a special file without a size still reads correctly; directories fail as read errors.
-std::string read_whole_file(const std::string& path) {
-  FilePtr file(std::fopen(path.c_str(), "rb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for reading (" + errno_text(errno) + ")");
-  std::string data;
-  std::error_code ec;
-  if (const auto size = std::filesystem::file_size(path, ec); !ec && size > 0) {
-    data.resize(static_cast<std::size_t>(size));
-    data.resize(std::fread(data.data(), 1, data.size(), file.get()));
-  }
-  char chunk[1 << 16];
-  std::size_t n;
-  while ((n = std::fread(chunk, 1, sizeof chunk, file.get())) > 0) data.append(chunk, n);
-  if (std::ferror(file.get())) throw Error(ErrorCode::Io, path + ": read error (" + errno_text(errno) + ")");
-  return data;
-}
-
-void write_whole_file(const std::string& path, const std::string& content) {
-  FilePtr file(std::fopen(path.c_str(), "wb"));
-  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for writing (" + errno_text(errno) + ")");
-  const bool written = std::fwrite(content.data(), 1, content.size(), file.get()) == content.size();
-  const bool closed = std::fclose(file.release()) == 0;  // fclose flushes: a full disk may only show up here
-  if (!written || !closed) throw Error(ErrorCode::Io, path + ": write error (" + errno_text(errno) + ")");
-}
-
-/// A token for an error message: at most 40 characters, control and non-ASCII bytes shown as '?'.
-std::string quoted(std::string_view token) {
-  constexpr std::size_t kMax = 40;
-  std::string out = "'";
-  for (std::size_t k = 0; k < std::min(token.size(), kMax); ++k) {
-    const unsigned char ch = static_cast<unsigned char>(token[k]);
-    out += (ch >= 0x20 && ch < 0x7f) ? static_cast<char>(ch) : '?';
-  }
-  if (token.size() > kMax) out += "...";
-  return out + "'";
-}
-
-[[noreturn]] void parse_error(const std::string& path, long line, const std::string& what) {
-  throw Error(ErrorCode::InvalidInput, path + ":" + std::to_string(line) + ": " + what);
-}
-
-bool is_blank(char ch) { return ch == ' ' || ch == '\t' || ch == '\r' || ch == '\v' || ch == '\f'; }
-
-std::string_view trim(std::string_view text) {
-  while (!text.empty() && is_blank(text.front())) text.remove_prefix(1);
-  while (!text.empty() && is_blank(text.back())) text.remove_suffix(1);
-  return text;
-}
-
-std::vector<std::string_view> split(std::string_view line) {
-  std::vector<std::string_view> tokens;
-  std::size_t pos = 0;
-  while (pos < line.size()) {
-    while (pos < line.size() && is_blank(line[pos])) ++pos;
-    const std::size_t begin = pos;
-    while (pos < line.size() && !is_blank(line[pos])) ++pos;
-    if (pos > begin) tokens.push_back(line.substr(begin, pos - begin));
-  }
-  return tokens;
-}
-
-double parse_number(const std::string& path, long line, std::string_view token) {
-  if (token.size() > 1 && token[0] == '+' && token[1] != '-' && token[1] != '+') token.remove_prefix(1);
-  double value = 0.0;
-  const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
-  if (ec != std::errc() || end != token.data() + token.size() || !std::isfinite(value))
-    parse_error(path, line, "malformed number " + quoted(token));
-  return value;
-}
+using detail::parse_error;
+using detail::parse_number;
+using detail::pop_line;
+using detail::quoted;
+using detail::read_whole_file;
+using detail::split;
+using detail::strip_comment;
+using detail::trim;
+using detail::write_whole_file;
 
 int parse_index(const std::string& path, long line, std::string_view token, const char* what) {
   int value = -1;
@@ -153,11 +83,9 @@ void write_skin_txt(const std::string& path, const Rig& rig, const std::vector<s
     // A comment with line breaks becomes several comment lines, so that it cannot break the file.
     std::string_view rest = comment;
     do {
-      const std::size_t newline = rest.find('\n');
       out += "# ";
-      out += trim(rest.substr(0, newline));
+      out += trim(pop_line(rest));
       out += '\n';
-      rest.remove_prefix(newline == std::string_view::npos ? rest.size() : newline + 1);
     } while (!rest.empty());
   }
   out += rule + "\n";
@@ -218,11 +146,7 @@ Rig read_skin_txt(const std::string& path) {
   long line_no = 0;
   while (!rest.empty()) {
     ++line_no;
-    const std::size_t newline = rest.find('\n');
-    std::string_view line = rest.substr(0, newline);
-    rest.remove_prefix(newline == std::string_view::npos ? rest.size() : newline + 1);
-    if (const std::size_t hash = line.find('#'); hash != std::string_view::npos) line = line.substr(0, hash);
-    line = trim(line);
+    const std::string_view line = trim(strip_comment(pop_line(rest)));
     if (line.empty()) continue;
 
     if (line.front() == '*') {
