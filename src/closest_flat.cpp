@@ -100,10 +100,12 @@ class FlatSolver {
     Sums sums = detail::parallel_block_sum<Sums>(
         n_, kBlock, [&] { return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows_)}; },
         [&](int b, int e, Sums& out) {
-          Eigen::MatrixXd k(m, e - b), kw(m, e - b);
+          thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see local_step)
+          k.resize(m, e - b);
+          kw.resize(m, e - b);
           for (int i = b; i < e; ++i)
             for (int a = 0; a < 4; ++a) k.block(a * h_, i - b, h_, 1) = vbar_(a, i) * coords.col(i);
-          kw = k * omega.segment(b, e - b).asDiagonal();
+          kw.noalias() = k * omega.segment(b, e - b).asDiagonal();
           out.lhs.noalias() += kw * k.transpose();
           out.rhs.noalias() += kw * poses_.middleCols(b, e - b).transpose();
         });
@@ -139,31 +141,40 @@ class FlatSolver {
       wa[a].resize(rows_, H);
       for (int r = 0; r < rows_; ++r) wa[a].row(r) = flat.row(4 * r + a);
     }
-    std::array<Eigen::MatrixXd, 10> gram;
+    // Column t of `gram` is the H by H matrix of pair t = (a ≤ b), symmetrised: then Q_i for a whole block of
+    // vertices is one product gram · C, with C(t, i) = v̄_a v̄_b.
+    Eigen::MatrixXd gram(H * H, 10);
     std::array<std::pair<int, int>, 10> pairs;
     int t = 0;
     for (int a = 0; a < 4; ++a)
       for (int b = a; b < 4; ++b, ++t) {
         pairs[t] = {a, b};
         const Eigen::MatrixXd g = wa[a].transpose() * wa[b];
-        gram[t] = a == b ? g : Eigen::MatrixXd(g + g.transpose());
+        Eigen::Map<Eigen::MatrixXd>(gram.col(t).data(), H, H) = a == b ? g : Eigen::MatrixXd(g + g.transpose());
       }
     Eigen::MatrixXd wcat(rows_, 4 * H);
     for (int a = 0; a < 4; ++a) wcat.middleCols(a * H, H) = wa[a];
 
     detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
       // ℓ_i = A_iᵀ v'_i = Σ_a v̄_a W^(a)ᵀ v'_i: one product for the whole block.
-      const Eigen::MatrixXd projections = wcat.transpose() * poses_.middleCols(b, e - b);  // 4H by block
-      Eigen::MatrixXd q(H, H), qinv(H, H);
-      Eigen::VectorXd l(H), u(H), v(H), z(H), qz(H);
-      const Eigen::VectorXd ones = Eigen::VectorXd::Ones(H);
+      // Per-thread buffers, kept from block to block: these are large enough that fresh allocations would go to
+      // mmap and cost a page fault per page every time.
+      thread_local Eigen::MatrixXd projections, products, q_all;
+      projections.resize(4 * H, e - b);
+      products.resize(10, e - b);
+      q_all.resize(H * H, e - b);
+      projections.noalias() = wcat.transpose() * poses_.middleCols(b, e - b);  // 4H by block
+      for (int i = b; i < e; ++i)
+        for (int k = 0; k < 10; ++k) products(k, i - b) = vbar_(pairs[k].first, i) * vbar_(pairs[k].second, i);
+      q_all.noalias() = gram * products;  // column i − b: Q_i as an H by H matrix
+      Eigen::MatrixXd q(H, H), qinv(H, H), rhs(H, 2);
+      Eigen::VectorXd l(H), u(H), v(H), z(H);
       Eigen::LLT<Eigen::MatrixXd> llt(H);
       Eigen::VectorXd probe(H);  // a fixed start vector for the inverse iteration, not orthogonal to anything special
       for (int k = 0; k < H; ++k) probe(k) = 1.0 + 0.5 * std::sin(1.7 * k + 0.3);
       probe.normalize();
       for (int i = b; i < e; ++i) {
-        q.setZero();
-        for (int k = 0; k < 10; ++k) q += (vbar_(pairs[k].first, i) * vbar_(pairs[k].second, i)) * gram[k];
+        q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(i - b).data(), H, H);
         l.setZero();
         for (int a = 0; a < 4; ++a) l += vbar_(a, i) * projections.block(a * H, i - b, H, 1);
         // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex
@@ -171,13 +182,12 @@ class FlatSolver {
         const double ridge = 1e-12 * q.trace() / H + 1e-300;
         q.diagonal().array() += ridge;
         llt.compute(q);
-        // The explicit inverse (one blocked solve) makes everything below cheap matrix-vector products.
-        qinv.setIdentity();
-        llt.matrixL().solveInPlace(qinv);
-        llt.matrixU().solveInPlace(qinv);
         if (weighted) {
           // ω_i = λ_min(Q_i) by power iteration on Q_i⁻¹ (a weight needs no more precision, and a full eigenvalue
           // solve per vertex would cost more than the rest of the iteration).
+          qinv.setIdentity();
+          llt.matrixL().solveInPlace(qinv);
+          llt.matrixU().solveInPlace(qinv);
           u = probe;
           for (int it = 0; it < 8; ++it) {
             v.noalias() = qinv * u;
@@ -186,14 +196,17 @@ class FlatSolver {
           v.noalias() = qinv * u;
           omega(i) = std::max(1.0 / v.norm() - ridge, 0.0);
         }
-        u.noalias() = qinv * l;
-        v = qinv.rowwise().sum();
+        // u = Q⁻¹ℓ and v = Q⁻¹1 in one two-column solve.
+        rhs.col(0) = l;
+        rhs.col(1).setOnes();
+        llt.solveInPlace(rhs);
+        u = rhs.col(0);
+        v = rhs.col(1);
         const double lambda = (u.sum() - 1.0) / v.sum();
         z = u - lambda * v;
-        q.diagonal().array() -= ridge;
         coords.col(i) = z;
-        qz.noalias() = q * z;
-        errors(i) = std::max(z.dot(qz) - 2.0 * l.dot(z) + target_norms_(i), 0.0);
+        // f = zᵀQz − 2ℓᵀz + |v'|², where (Q + εI) z = ℓ − λ1 and 1ᵀz = 1 give zᵀQz = ℓᵀz − λ − ε|z|².
+        errors(i) = std::max(target_norms_(i) - l.dot(z) - lambda - ridge * z.squaredNorm(), 0.0);
       }
     });
   }
