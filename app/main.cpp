@@ -94,6 +94,11 @@ int main(int argc, char** argv) {
   ex_cmd->add_option("--bones", example.synthetic.handles, "Bones that deform the tube")
       ->capture_default_str()->check(CLI::Range(1, 64));
   ex_cmd->add_option("--poses", example.synthetic.poses, "Poses")->capture_default_str()->check(CLI::Range(1, 10000));
+  ex_cmd->add_option("--rings", example.synthetic.rings, "Vertex rings along the tube")
+      ->capture_default_str()->check(CLI::Range(2, 1000000));
+  ex_cmd->add_option("--segments", example.synthetic.segments, "Vertices around each ring")
+      ->capture_default_str()->check(CLI::Range(3, 100000));
+  ex_cmd->add_option("--seed", example.synthetic.seed, "Random seed")->capture_default_str();
   ex_cmd->add_option("--noise", example.synthetic.noise, "Gaussian noise on the poses (tube lengths)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   ex_cmd->add_flag("--force", example.force, "Replace OUT if it exists and is not empty");

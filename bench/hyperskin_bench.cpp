@@ -1,7 +1,10 @@
 // hyperskin_bench: end-to-end timings (reading the OBJ files included) and errors on the shared datasets, when
 // ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
 //
-//   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic]
+//   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--scaling]
+//
+// --scaling adds a table of total time as N, P and H each grow with the others fixed, with the fitted exponent
+// (the slope of log time against log size between the smallest and the largest run).
 #include <hyperskin/fit.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/synthetic.h>
@@ -11,6 +14,7 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
@@ -43,11 +47,12 @@ int main(int argc, char** argv) {
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
   int repeat = 1, threads = 0;
   std::string only;
-  bool synthetic = false;
+  bool synthetic = false, scaling = false;
   cli.add_option("--repeat", repeat, "Runs per workload; the table shows medians")->capture_default_str();
   cli.add_option("--threads", threads, "Threads (0 = all cores)")->capture_default_str();
   cli.add_option("--only", only, "Run only workloads whose name contains this");
   cli.add_flag("--synthetic", synthetic, "Also run the large synthetic workloads");
+  cli.add_flag("--scaling", scaling, "Also print how the total time grows with N, P and H");
   CLI11_PARSE(cli, argc, argv);
   if (threads > 0) omp_set_num_threads(threads);
 
@@ -110,5 +115,54 @@ int main(int argc, char** argv) {
   }
   std::printf("\n%d thread(s), median of %d run(s); peak RSS is the process's high-water mark so far.\n",
               omp_get_max_threads(), repeat);
+  if (!scaling) return 0;
+
+  // Scaling: one parameter grows, the others stay at N = 4800 (200 rings × 24), P = 20, H = 10.
+  auto timed_fit = [&](int rings, int segments, int poses, int handles, double& e_rms) {
+    std::vector<double> t;
+    for (int r = 0; r < repeat; ++r) {
+      hyperskin::SyntheticOptions so;
+      so.rings = rings;
+      so.segments = segments;
+      so.poses = poses;
+      so.handles = handles;
+      so.noise = 1e-4;
+      const hyperskin::Animation a = hyperskin::make_synthetic_animation(so).animation;
+      hyperskin::FitOptions o;
+      o.handles = handles;
+      const auto t0 = std::chrono::steady_clock::now();
+      e_rms = hyperskin::fit(a, o).metrics.e_rms;
+      t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    return median(t);
+  };
+  struct Axis {
+    const char* name;
+    std::vector<int> values;
+  };
+  std::printf("\n| grows | value | N | P | H | fit s (no reading) | E_RMS |\n|---|---|---|---|---|---|---|\n");
+  std::vector<std::string> exponents;
+  for (const Axis& axis : {Axis{"N", {1200, 4800, 19200, 76800}}, Axis{"P", {10, 40, 160}}, Axis{"H", {5, 10, 20, 40}}}) {
+    std::vector<double> sizes, times;
+    for (int v : axis.values) {
+      int rings = 200, segments = 24, poses = 20, handles = 10;
+      if (axis.name[0] == 'N') rings = v / segments;
+      if (axis.name[0] == 'P') poses = v;
+      if (axis.name[0] == 'H') handles = v;
+      double e = 0;
+      const double secs = timed_fit(rings, segments, poses, handles, e);
+      std::printf("| %s | %d | %d | %d | %d | %.2f | %.3g |\n", axis.name, v, rings * segments, poses, handles, secs, e);
+      std::fflush(stdout);
+      sizes.push_back(v);
+      times.push_back(secs);
+    }
+    const double slope = std::log(times.back() / times.front()) / std::log(sizes.back() / sizes.front());
+    char line[96];
+    std::snprintf(line, sizeof line, "time ∝ %s^%.2f", axis.name, slope);
+    exponents.emplace_back(line);
+  }
+  std::printf("\nMeasured exponents:");
+  for (const auto& e : exponents) std::printf("  %s", e.c_str());
+  std::printf("\n");
   return 0;
 }

@@ -149,3 +149,54 @@ TEST(Fit, CylinderDatasetRecoversTheTrueRig) {
   const Eigen::MatrixXd truth = io::read_dmat(dir + "/truth/weights.dmat");
   EXPECT_LT(permuted_max_difference(r.rig.weights, truth), 0.01);
 }
+
+// Degenerate but legal animations: a result with valid weights, never a crash, a hang or NaN.
+class DegenerateFit : public ::testing::Test {
+ protected:
+  static SyntheticAnimation tube(int poses) {
+    SyntheticOptions so;
+    so.handles = 3;
+    so.poses = poses;
+    so.rings = 20;
+    so.segments = 12;
+    return make_synthetic_animation(so);
+  }
+  static FitResult run(const Animation& a, int handles) {
+    FitOptions fo;
+    fo.handles = handles;
+    FitResult r = fit(a, fo);
+    EXPECT_TRUE(r.rig.weights.allFinite());
+    EXPECT_TRUE(r.rig.transforms.allFinite());
+    expect_valid_weights(r.rig.weights);
+    return r;
+  }
+};
+
+TEST_F(DegenerateFit, SinglePose) {
+  // One pose gives each vertex only 3 equations, so the flat converges slowly (0.002 after the 300 iterations).
+  EXPECT_LT(run(tube(1).animation, 3).metrics.e_rms, 0.01);
+}
+
+TEST_F(DegenerateFit, StaticAnimation) {
+  Animation a = tube(4).animation;
+  for (int p = 0; p < a.num_poses(); ++p) a.poses.middleRows(3 * p, 3) = a.rest.transpose();
+  EXPECT_LT(run(a, 3).metrics.e_rms, 1e-6);
+}
+
+TEST_F(DegenerateFit, PointCloudWithoutFaces) {
+  Animation a = tube(4).animation;
+  a.faces.resize(0, 3);
+  EXPECT_LT(run(a, 3).metrics.e_rms, 1e-3);
+}
+
+TEST_F(DegenerateFit, OneHandle) {
+  const FitResult r = run(tube(4).animation, 1);
+  EXPECT_EQ(r.rig.weights.cols(), 1);
+  EXPECT_GT(r.metrics.e_rms, 0.0);
+}
+
+TEST_F(DegenerateFit, MoreHandlesThanThePosesDetermine) {
+  const FitResult r = run(tube(2).animation, 10);  // 3P + 1 = 7
+  EXPECT_FALSE(r.warnings.empty());
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+}
