@@ -33,10 +33,14 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
 
 int exit_code_of(ErrorCode code) {
   switch (code) {
-    case ErrorCode::InvalidArgument: return kUsage;
-    case ErrorCode::InvalidInput: return kInvalidInput;
-    case ErrorCode::Io: return kIoError;
-    case ErrorCode::Numerical: return kNumerical;
+    case ErrorCode::InvalidArgument:
+      return kUsage;
+    case ErrorCode::InvalidInput:
+      return kInvalidInput;
+    case ErrorCode::Io:
+      return kIoError;
+    case ErrorCode::Numerical:
+      return kNumerical;
   }
   return kNumerical;
 }
@@ -80,7 +84,8 @@ class StagedDirectory {
       if (!fs::is_directory(target_, ec))
         throw Error(ErrorCode::Io, "--out " + target + ": exists and is not a directory");
       if (!fs::is_empty(target_, ec) && !force)
-        throw Error(ErrorCode::Io, "--out " + target + ": directory exists and is not empty (use --force to replace it)");
+        throw Error(ErrorCode::Io,
+                    "--out " + target + ": directory exists and is not empty (use --force to replace it)");
     }
     // Never replace a directory that holds an input.
     const fs::path canonical_target = fs::weakly_canonical(fs::absolute(target_), ec);
@@ -95,8 +100,8 @@ class StagedDirectory {
     staging_ = parent / ("." + fs::absolute(target_).filename().string() + ".partial-" + std::to_string(getpid()));
     fs::remove_all(staging_, ec);
     if (!fs::create_directory(staging_, ec))
-      throw Error(ErrorCode::Io, "--out " + target + ": cannot create a directory in " + parent.string() + " (" +
-                                     ec.message() + ")");
+      throw Error(ErrorCode::Io,
+                  "--out " + target + ": cannot create a directory in " + parent.string() + " (" + ec.message() + ")");
   }
   ~StagedDirectory() {
     std::error_code ec;
@@ -231,55 +236,54 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const double seconds_write = seconds_since(t);
 
     const FitOptions& o = args.options;
-    json report = {
-        {"hyperskin_version", HYPERSKIN_VERSION},
-        {"inputs",
-         {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
-          {"poses", args.poses},
-          {"vertices", n},
-          {"faces", animation.faces.rows()},
-          {"pose_count", P},
-          {"first_pose", animation.pose_names.front()},
-          {"last_pose", animation.pose_names.back()}}},
-        {"parameters",
-         {{"handles", o.handles},
-          {"time_limit", args.time_limit},
-          {"threads", omp_get_max_threads()},
-          {"vertex_transforms",
-           {{"normal_weight", o.vertex_transforms.normal_weight},
-            {"isolated_neighbors", o.vertex_transforms.isolated_neighbors}}},
-          {"closest_flat",
-           {{"start_fraction", o.closest_flat.start_fraction},
-            {"start_trial_iterations", o.closest_flat.start_trial_iterations},
-            {"max_iterations", o.closest_flat.max_iterations},
-            {"relative_tolerance", o.closest_flat.relative_tolerance},
-            {"tolerance_window", o.closest_flat.tolerance_window},
-            {"weight_by_min_singular", o.closest_flat.weight_by_min_singular},
-            {"unweighted_finish", o.closest_flat.unweighted_finish},
-            {"normalize_columns", o.closest_flat.normalize_columns},
-            {"extrapolate", o.closest_flat.extrapolate}}},
-          {"simplex",
-           {{"max_sweeps", o.simplex.max_sweeps},
-            {"relative_tolerance", o.simplex.relative_tolerance},
-            {"working_set", o.simplex.working_set},
-            {"joint_steps", o.simplex.joint_steps},
-            {"joint_max_handles", o.simplex.joint_max_handles}}}}},
-        {"seconds",
-         {{"read", seconds_read},
-          {"vertex_transforms", result.seconds_vertex_transforms},
-          {"closest_flat", result.seconds_closest_flat},
-          {"simplex", result.seconds_simplex},
-          {"write", seconds_write},
-          {"total", seconds_since(started)}}},
-        {"closest_flat",
-         {{"iterations", result.flat_iterations},
-          {"start_fraction_used", result.start_fraction},
-          {"e_rms", result.flat_e_rms},
-          {"e_rms_history", result.flat_history}}},
-        {"simplex", {{"sweeps", result.simplex_sweeps}}},
-        {"stopped_early", result.stopped_early},
-        {"warnings", result.warnings},
-        {"metrics", metrics_json(result.metrics, rig, n, P)}};
+    json report = {{"hyperskin_version", HYPERSKIN_VERSION},
+                   {"inputs",
+                    {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
+                     {"poses", args.poses},
+                     {"vertices", n},
+                     {"faces", animation.faces.rows()},
+                     {"pose_count", P},
+                     {"first_pose", animation.pose_names.front()},
+                     {"last_pose", animation.pose_names.back()}}},
+                   {"parameters",
+                    {{"handles", o.handles},
+                     {"time_limit", args.time_limit},
+                     {"threads", omp_get_max_threads()},
+                     {"vertex_transforms",
+                      {{"normal_weight", o.vertex_transforms.normal_weight},
+                       {"isolated_neighbors", o.vertex_transforms.isolated_neighbors}}},
+                     {"closest_flat",
+                      {{"start_fraction", o.closest_flat.start_fraction},
+                       {"start_trial_iterations", o.closest_flat.start_trial_iterations},
+                       {"max_iterations", o.closest_flat.max_iterations},
+                       {"relative_tolerance", o.closest_flat.relative_tolerance},
+                       {"tolerance_window", o.closest_flat.tolerance_window},
+                       {"weight_by_min_singular", o.closest_flat.weight_by_min_singular},
+                       {"unweighted_finish", o.closest_flat.unweighted_finish},
+                       {"normalize_columns", o.closest_flat.normalize_columns},
+                       {"extrapolate", o.closest_flat.extrapolate}}},
+                     {"simplex",
+                      {{"max_sweeps", o.simplex.max_sweeps},
+                       {"relative_tolerance", o.simplex.relative_tolerance},
+                       {"working_set", o.simplex.working_set},
+                       {"joint_steps", o.simplex.joint_steps},
+                       {"joint_max_handles", o.simplex.joint_max_handles}}}}},
+                   {"seconds",
+                    {{"read", seconds_read},
+                     {"vertex_transforms", result.seconds_vertex_transforms},
+                     {"closest_flat", result.seconds_closest_flat},
+                     {"simplex", result.seconds_simplex},
+                     {"write", seconds_write},
+                     {"total", seconds_since(started)}}},
+                   {"closest_flat",
+                    {{"iterations", result.flat_iterations},
+                     {"start_fraction_used", result.start_fraction},
+                     {"e_rms", result.flat_e_rms},
+                     {"e_rms_history", result.flat_history}}},
+                   {"simplex", {{"sweeps", result.simplex_sweeps}}},
+                   {"stopped_early", result.stopped_early},
+                   {"warnings", result.warnings},
+                   {"metrics", metrics_json(result.metrics, rig, n, P)}};
     write_text(out.file("report.json"), report.dump(2) + "\n");
     out.commit();
     if (!common.quiet)
@@ -302,8 +306,8 @@ int run_eval(const EvalArgs& args, const CommonArgs& common) {
       throw Error(ErrorCode::InvalidInput, wpath + ": expected an N by H array with N = " + std::to_string(n));
     const int H = static_cast<int>(w.shape[1]);
     if (t.shape != std::vector<std::int64_t>{P, H, 3, 4})
-      throw Error(ErrorCode::InvalidInput, tpath + ": expected shape (" + std::to_string(P) + ", " +
-                                               std::to_string(H) + ", 3, 4) to match the poses and weights");
+      throw Error(ErrorCode::InvalidInput, tpath + ": expected shape (" + std::to_string(P) + ", " + std::to_string(H) +
+                                               ", 3, 4) to match the poses and weights");
     Rig rig;
     rig.weights = Eigen::Map<const Eigen::Matrix<double, -1, -1, Eigen::RowMajor>>(w.data.data(), n, H);
     rig.transforms.resize(12 * P, H);
@@ -322,8 +326,8 @@ int run_eval(const EvalArgs& args, const CommonArgs& common) {
       std::printf("max distance     %.6g · diagonal\n", m.max_distance);
       std::printf("mean distance    %.6g · diagonal\n", m.mean_distance);
       std::printf("bpvf             %.6g\n", bits_per_vertex_frame(n, P, H));
-      std::printf("weights          min %.3g  max %.3g  |row sum − 1| ≤ %.3g  non-zeros/vertex %.2f (max %d)\n",
-                  ws.min, ws.max, ws.max_row_sum_error, ws.mean_nonzeros, ws.max_nonzeros);
+      std::printf("weights          min %.3g  max %.3g  |row sum − 1| ≤ %.3g  non-zeros/vertex %.2f (max %d)\n", ws.min,
+                  ws.max, ws.max_row_sum_error, ws.mean_nonzeros, ws.max_nonzeros);
     }
     return static_cast<int>(kOk);
   });

@@ -29,34 +29,46 @@ int main(int argc, char** argv) {
       ->required();
   fit_cmd->add_option("--rest", fit.rest, "Rest-pose OBJ (default: the first pose is the rest pose)");
   fit_cmd->add_option("-H,--handles", fit.options.handles, "Number of handles H (≥ 1)")->required();
-  fit_cmd->add_option("-o,--out", fit.out,
-                      "Output directory: weights.npy (N x H), transforms.npy (P x H x 3 x 4), skin.txt, report.json")
+  fit_cmd
+      ->add_option("-o,--out", fit.out,
+                   "Output directory: weights.npy (N x H), transforms.npy (P x H x 3 x 4), skin.txt, report.json")
       ->required();
   fit_cmd->add_flag("--write-poses", fit.write_poses, "Also write the reconstructed poses to OUT/poses/*.obj");
   fit_cmd->add_flag("--force", fit.force, "Replace --out if it exists and is not empty");
-  fit_cmd->add_option("--time-limit", fit.time_limit,
-                      "Seconds; when reached, write the best rig found so far with a warning (0 = no limit)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  fit_cmd
+      ->add_option("--time-limit", fit.time_limit,
+                   "Seconds; when reached, write the best rig found so far with a warning (0 = no limit)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   auto& vt = fit.options.vertex_transforms;
-  fit_cmd->add_option("--normal-weight", vt.normal_weight,
-                      "Step 1: weight of the virtual points along the normal (0 = plain one-ring, as the authors)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  fit_cmd
+      ->add_option("--normal-weight", vt.normal_weight,
+                   "Step 1: weight of the virtual points along the normal (0 = plain one-ring, as the authors)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   fit_cmd->add_option("--isolated-neighbors", vt.isolated_neighbors, "Step 1: neighbours of vertices in no face")
-      ->capture_default_str()->check(CLI::Range(3, 64));
+      ->capture_default_str()
+      ->check(CLI::Range(3, 64));
   auto& cf = fit.options.closest_flat;
-  fit_cmd->add_option("--start-fraction", cf.start_fraction,
-                      "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several, keep the best)")
-      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
-  fit_cmd->add_option("--start-trials", cf.start_trial_iterations,
-                      "Step 2: iterations run from each candidate start")
-      ->capture_default_str()->check(CLI::Range(0, 100));
+  fit_cmd
+      ->add_option("--start-fraction", cf.start_fraction,
+                   "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several, keep the best)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1.0));
+  fit_cmd->add_option("--start-trials", cf.start_trial_iterations, "Step 2: iterations run from each candidate start")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100));
   fit_cmd->add_option("--flat-max-iters", cf.max_iterations, "Step 2: most iterations")
-      ->capture_default_str()->check(CLI::Range(0, 100000));
-  fit_cmd->add_option("--flat-tol", cf.relative_tolerance,
-                      "Step 2: stop when the energy falls by less than this fraction over --flat-window iterations")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000));
+  fit_cmd
+      ->add_option("--flat-tol", cf.relative_tolerance,
+                   "Step 2: stop when the energy falls by less than this fraction over --flat-window iterations")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   fit_cmd->add_option("--flat-window", cf.tolerance_window, "Step 2: see --flat-tol")
-      ->capture_default_str()->check(CLI::Range(1, 100));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
   fit_cmd->add_flag("--ssv-weight", cf.weight_by_min_singular,
                     "Step 2: weight vertices by the smallest singular value of their system (the authors' default)");
   fit_cmd->add_flag("!--no-unweighted-finish", cf.unweighted_finish,
@@ -66,16 +78,23 @@ int main(int argc, char** argv) {
                     "Step 2: do not re-normalise the flat's points after each global step");
   auto& sx = fit.options.simplex;
   fit_cmd->add_option("--simplex-max-sweeps", sx.max_sweeps, "Step 3: most sweeps of the row LPs")
-      ->capture_default_str()->check(CLI::Range(0, 100000));
-  fit_cmd->add_option("--simplex-tol", sx.relative_tolerance,
-                      "Step 3: stop when a sweep shrinks the volume by less than this fraction")
-      ->capture_default_str()->check(CLI::PositiveNumber);
-  fit_cmd->add_option("--simplex-joint-steps", sx.joint_steps,
-                      "Step 3: most joint LP steps over all facets after the sweeps (0 = none)")
-      ->capture_default_str()->check(CLI::Range(0, 100000));
-  fit_cmd->add_option("--simplex-joint-max-handles", sx.joint_max_handles,
-                      "Step 3: the joint steps run only for H up to this (each costs seconds at H = 30)")
-      ->capture_default_str()->check(CLI::Range(2, 1000000));
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000));
+  fit_cmd
+      ->add_option("--simplex-tol", sx.relative_tolerance,
+                   "Step 3: stop when a sweep shrinks the volume by less than this fraction")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  fit_cmd
+      ->add_option("--simplex-joint-steps", sx.joint_steps,
+                   "Step 3: most joint LP steps over all facets after the sweeps (0 = none)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000));
+  fit_cmd
+      ->add_option("--simplex-joint-max-handles", sx.joint_max_handles,
+                   "Step 3: the joint steps run only for H up to this (each costs seconds at H = 30)")
+      ->capture_default_str()
+      ->check(CLI::Range(2, 1000000));
 
   // ---- eval
   EvalArgs eval;
@@ -92,15 +111,19 @@ int main(int argc, char** argv) {
   add_common(ex_cmd);
   ex_cmd->add_option("out", example.out, "Directory for rest.obj and poses/*.obj")->required();
   ex_cmd->add_option("--bones", example.synthetic.handles, "Bones that deform the tube")
-      ->capture_default_str()->check(CLI::Range(1, 64));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
   ex_cmd->add_option("--poses", example.synthetic.poses, "Poses")->capture_default_str()->check(CLI::Range(1, 10000));
   ex_cmd->add_option("--rings", example.synthetic.rings, "Vertex rings along the tube")
-      ->capture_default_str()->check(CLI::Range(2, 1000000));
+      ->capture_default_str()
+      ->check(CLI::Range(2, 1000000));
   ex_cmd->add_option("--segments", example.synthetic.segments, "Vertices around each ring")
-      ->capture_default_str()->check(CLI::Range(3, 100000));
+      ->capture_default_str()
+      ->check(CLI::Range(3, 100000));
   ex_cmd->add_option("--seed", example.synthetic.seed, "Random seed")->capture_default_str();
   ex_cmd->add_option("--noise", example.synthetic.noise, "Gaussian noise on the poses (tube lengths)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   ex_cmd->add_flag("--force", example.force, "Replace OUT if it exists and is not empty");
 
   try {

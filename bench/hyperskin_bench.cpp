@@ -86,8 +86,9 @@ int main(int argc, char** argv) {
     tube("synthetic 10000x175", 250, 40, 175, 40);
   }
 
-  std::printf("| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | total s | flat iters | peak RSS MiB | "
-              "E_RMS |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf(
+      "| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | total s | flat iters | peak RSS MiB | "
+      "E_RMS |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const Workload& w : workloads) {
     if (!only.empty() && w.name.find(only) == std::string::npos) continue;
     std::vector<double> read, s1, s2, s3, total;
@@ -142,7 +143,8 @@ int main(int argc, char** argv) {
   };
   std::printf("\n| grows | value | N | P | H | fit s (no reading) | E_RMS |\n|---|---|---|---|---|---|---|\n");
   std::vector<std::string> exponents;
-  for (const Axis& axis : {Axis{"N", {1200, 4800, 19200, 76800}}, Axis{"P", {10, 40, 160}}, Axis{"H", {5, 10, 20, 40}}}) {
+  for (const Axis& axis :
+       {Axis{"N", {1200, 4800, 19200, 76800}}, Axis{"P", {10, 40, 160}}, Axis{"H", {5, 10, 20, 40}}}) {
     std::vector<double> sizes, times;
     for (int v : axis.values) {
       int rings = 200, segments = 24, poses = 20, handles = 10;
@@ -151,7 +153,8 @@ int main(int argc, char** argv) {
       if (axis.name[0] == 'H') handles = v;
       double e = 0;
       const double secs = timed_fit(rings, segments, poses, handles, e);
-      std::printf("| %s | %d | %d | %d | %d | %.2f | %.3g |\n", axis.name, v, rings * segments, poses, handles, secs, e);
+      std::printf("| %s | %d | %d | %d | %d | %.2f | %.3g |\n", axis.name, v, rings * segments, poses, handles, secs,
+                  e);
       std::fflush(stdout);
       sizes.push_back(v);
       times.push_back(secs);

@@ -1,7 +1,6 @@
 #include <hyperskin/closest_flat.h>
 
 #include <Eigen/Dense>
-
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -28,14 +27,14 @@ Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank) {
   // Y = data · omega, computed in fixed row blocks; then alternate Y ← data · (dataᵀ · Y) with re-orthonormalisation.
   auto times_data = [&](const Eigen::MatrixXd& x) {  // data (dim by n) · x (n by w)
     Eigen::MatrixXd y(dim, x.cols());
-    detail::parallel_blocks(dim, 64, [&](int b, int e) { y.middleRows(b, e - b).noalias() = data.middleRows(b, e - b) * x; });
+    detail::parallel_blocks(dim, 64,
+                            [&](int b, int e) { y.middleRows(b, e - b).noalias() = data.middleRows(b, e - b) * x; });
     return y;
   };
   auto times_data_t = [&](const Eigen::MatrixXd& y) {  // dataᵀ (n by dim) · y (dim by w)
     Eigen::MatrixXd x(n, y.cols());
-    detail::parallel_blocks(n, kBlock, [&](int b, int e) {
-      x.middleRows(b, e - b).noalias() = data.middleCols(b, e - b).transpose() * y;
-    });
+    detail::parallel_blocks(
+        n, kBlock, [&](int b, int e) { x.middleRows(b, e - b).noalias() = data.middleCols(b, e - b).transpose() * y; });
     return x;
   };
   auto orthonormal = [](const Eigen::MatrixXd& y) {
@@ -98,7 +97,10 @@ class FlatSolver {
     };
     // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ z_i (4H): the normal equations of all 3P blocks.
     Sums sums = detail::parallel_block_sum<Sums>(
-        n_, kBlock, [&] { return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows_)}; },
+        n_, kBlock,
+        [&] {
+          return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows_)};
+        },
         [&](int b, int e, Sums& out) {
           thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see local_step)
           k.resize(m, e - b);
@@ -295,12 +297,13 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   for (double fraction : fractions) {
     if (stop && best.flat.size() > 0) break;
     const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
-    FlatSolver::State s = solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
+    FlatSolver::State s =
+        solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
     step = 2.0;
     const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
     for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular);
-    report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices",
-           -1, s.error);
+    report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices", -1,
+           s.error);
     if (best.flat.size() == 0 || s.error < best.error) {
       best = std::move(s);
       best_fraction = fraction;

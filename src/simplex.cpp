@@ -2,7 +2,6 @@
 
 #include <ClpSimplex.hpp>
 #include <Eigen/Dense>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -38,7 +37,8 @@ Eigen::MatrixXd initial_simplex(const Eigen::MatrixXd& hom) {
     residual -= dir * (dir.transpose() * residual);
   }
   Eigen::FullPivLU<Eigen::MatrixXd> lu(corners);
-  if (!lu.isInvertible()) throw Error(ErrorCode::InvalidInput, "the points do not span their space (degenerate simplex)");
+  if (!lu.isInvertible())
+    throw Error(ErrorCode::InvalidInput, "the points do not span their space (degenerate simplex)");
   Eigen::MatrixXd x = lu.inverse();
   enclose(x, hom);
   return x;
@@ -258,7 +258,8 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       for (int row : {j, d}) {
         std::vector<int> idx(n);
         std::iota(idx.begin(), idx.end(), 0);
-        std::partial_sort(idx.begin(), idx.begin() + take, idx.end(), [&](int a, int b) { return w(row, a) < w(row, b); });
+        std::partial_sort(idx.begin(), idx.begin() + take, idx.end(),
+                          [&](int a, int b) { return w(row, a) < w(row, b); });
         seed.insert(seed.end(), idx.begin(), idx.begin() + take);
       }
       const Eigen::VectorXd current = x.row(j).transpose();
@@ -287,8 +288,7 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       char message[96];
       std::snprintf(message, sizeof message, "sweep %d, volume %.3g%% of the previous", sweep + 1,
                     100.0 * last_det / det);
-      if (!progress(Progress{"simplex", message, sweep + 1, -1.0, seconds}))
-        break;
+      if (!progress(Progress{"simplex", message, sweep + 1, -1.0, seconds})) break;
     }
     stalled = det <= last_det * (1 + options.relative_tolerance) ? stalled + 1 : 0;
     last_det = det;
@@ -299,9 +299,10 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
     auto report = [&](int step, double gained) {
       if (!progress) return true;
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-      return progress(Progress{"simplex", "joint step " + std::to_string(step) + ", volume −" +
-                                              std::to_string(100 * (1 - std::exp(-gained))) + "%",
-                               -1, -1.0, seconds});
+      return progress(Progress{
+          "simplex",
+          "joint step " + std::to_string(step) + ", volume −" + std::to_string(100 * (1 - std::exp(-gained))) + "%", -1,
+          -1.0, seconds});
     };
     result.joint_steps =
         polish_jointly(x, hom, options.joint_steps, options.relative_tolerance, options.working_set, report);
@@ -340,7 +341,7 @@ Rig simplex_rig(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& coords, cons
     return rig;
   }
   const Eigen::MatrixXd basis = eig.eigenvectors().rowwise().reverse().leftCols(d);  // H by d
-  Eigen::MatrixXd points = basis.transpose() * centred;                                // d by N
+  Eigen::MatrixXd points = basis.transpose() * centred;                              // d by N
   const Eigen::VectorXd scale =
       (points.rowwise().maxCoeff() - points.rowwise().minCoeff()).cwiseMax(1e-300).cwiseInverse();
   points = scale.asDiagonal() * points;

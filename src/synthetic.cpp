@@ -2,7 +2,6 @@
 #include <hyperskin/synthetic.h>
 
 #include <Eigen/Geometry>
-
 #include <cmath>
 #include <cstdio>
 #include <random>

@@ -1,7 +1,6 @@
 #include <hyperskin/vertex_transforms.h>
 
 #include <Eigen/Dense>
-
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -12,8 +11,7 @@ namespace hyperskin {
 namespace {
 
 /// k nearest neighbours (by rest position) of each vertex in `queries`, with a uniform grid over the bounding box.
-std::vector<std::vector<int>> nearest_neighbors(const Eigen::MatrixXd& points, const std::vector<int>& queries,
-                                                int k) {
+std::vector<std::vector<int>> nearest_neighbors(const Eigen::MatrixXd& points, const std::vector<int>& queries, int k) {
   const int n = static_cast<int>(points.rows());
   k = std::min(k, n - 1);
   std::vector<std::vector<int>> result(queries.size());
@@ -27,7 +25,8 @@ std::vector<std::vector<int>> nearest_neighbors(const Eigen::MatrixXd& points, c
   };
   std::vector<std::vector<int>> grid(static_cast<size_t>(cells) * cells * cells);
   auto index = [&](int x, int y, int z) { return (static_cast<size_t>(x) * cells + y) * cells + z; };
-  for (int i = 0; i < n; ++i) grid[index(cell_of(points.row(i), 0), cell_of(points.row(i), 1), cell_of(points.row(i), 2))].push_back(i);
+  for (int i = 0; i < n; ++i)
+    grid[index(cell_of(points.row(i), 0), cell_of(points.row(i), 1), cell_of(points.row(i), 2))].push_back(i);
 
 #pragma omp parallel for schedule(dynamic, 16)
   for (int q = 0; q < static_cast<int>(queries.size()); ++q) {

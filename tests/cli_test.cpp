@@ -84,7 +84,8 @@ TEST_F(Cli, FitWritesTheRigAndEvalMeasuresIt) {
 
 TEST_F(Cli, MissingFileIsAnIoErrorNamingIt) {
   const fs::path out = dir_ / "rig";
-  const RunResult r = run("fit -q --rest " + q(dir_ / "nope.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses"));
+  const RunResult r =
+      run("fit -q --rest " + q(dir_ / "nope.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses"));
   EXPECT_EQ(r.code, 4);
   EXPECT_NE(r.err.find("nope.obj"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -110,7 +111,8 @@ TEST_F(Cli, NanCoordinatesAreRejected) {
 
 TEST_F(Cli, FewerThanOneHandleIsAUsageError) {
   const fs::path out = dir_ / "rig";
-  const RunResult r = run("fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 0 -o " + q(out) + " " + q(dir_ / "anim/poses"));
+  const RunResult r =
+      run("fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 0 -o " + q(out) + " " + q(dir_ / "anim/poses"));
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("handles"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -160,8 +162,8 @@ TEST_F(Cli, HelpDocumentsEveryFitOption) {
   std::ifstream f(help);
   std::stringstream s;
   s << f.rdbuf();
-  for (const char* opt : {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol",
-                          "--simplex-max-sweeps", "--normal-weight", "--start-fraction", "--time-limit",
-                          "--threads", "--quiet"})
+  for (const char* opt :
+       {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol", "--simplex-max-sweeps",
+        "--normal-weight", "--start-fraction", "--time-limit", "--threads", "--quiet"})
     EXPECT_NE(s.str().find(opt), std::string::npos) << opt;
 }

@@ -4,7 +4,6 @@
 
 #include <Eigen/Dense>
 #include <numeric>
-
 #include <random>
 
 using namespace hyperskin;

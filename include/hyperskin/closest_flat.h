@@ -43,13 +43,13 @@ struct ClosestFlatOptions {
 };
 
 struct ClosestFlatResult {
-  Eigen::MatrixXd flat;    ///< 12P by H: W, the H points whose affine hull is the flat
-  Eigen::MatrixXd coords;  ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
-  double squared_error = 0;         ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
-  int iterations = 0;               ///< local/global iterations run (after the start)
-  double start_fraction = 0;        ///< the start fraction used
-  std::vector<double> history;      ///< unweighted squared error after each iteration
-  bool stopped_early = false;       ///< the progress callback asked to stop
+  Eigen::MatrixXd flat;         ///< 12P by H: W, the H points whose affine hull is the flat
+  Eigen::MatrixXd coords;       ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
+  double squared_error = 0;     ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
+  int iterations = 0;           ///< local/global iterations run (after the start)
+  double start_fraction = 0;    ///< the start fraction used
+  std::vector<double> history;  ///< unweighted squared error after each iteration
+  bool stopped_early = false;   ///< the progress callback asked to stop
 };
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.

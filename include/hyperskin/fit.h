@@ -19,15 +19,15 @@ struct FitOptions {
 };
 
 struct FitResult {
-  Rig rig;  ///< in the input's units: v'_{p,i} = Σ_j W(i,j) T_{p,j} v̄_i
+  Rig rig;          ///< in the input's units: v'_{p,i} = Σ_j W(i,j) T_{p,j} v̄_i
   Metrics metrics;  ///< of the rig's reconstruction against the input
   double seconds_vertex_transforms = 0, seconds_closest_flat = 0, seconds_simplex = 0;
-  int flat_iterations = 0;       ///< Step 2 iterations run
-  double start_fraction = 0;     ///< Step 2's start: the fraction of best-fitted vertices used
-  int simplex_sweeps = 0;        ///< Step 3 sweeps run
-  double flat_e_rms = 0;         ///< E_RMS of the projection onto the flat (Step 3 keeps it)
-  std::vector<double> flat_history;  ///< E_RMS after each Step 2 iteration
-  bool stopped_early = false;    ///< the progress callback asked to stop
+  int flat_iterations = 0;            ///< Step 2 iterations run
+  double start_fraction = 0;          ///< Step 2's start: the fraction of best-fitted vertices used
+  int simplex_sweeps = 0;             ///< Step 3 sweeps run
+  double flat_e_rms = 0;              ///< E_RMS of the projection onto the flat (Step 3 keeps it)
+  std::vector<double> flat_history;   ///< E_RMS after each Step 2 iteration
+  bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };
 

@@ -23,11 +23,11 @@ Metrics compare_animations(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& p
                            const Eigen::MatrixXd& reconstructed);
 
 struct WeightStats {
-  double min = 0, max = 0;          ///< smallest and largest weight
-  double max_row_sum_error = 0;     ///< max_i |Σ_j W(i,j) − 1|
-  double mean_nonzeros = 0;         ///< mean count per vertex of weights > 1e-5
-  int max_nonzeros = 0;             ///< largest count per vertex of weights > 1e-5
-  double mean_above_tenth = 0;      ///< mean count per vertex of weights > 0.1
+  double min = 0, max = 0;       ///< smallest and largest weight
+  double max_row_sum_error = 0;  ///< max_i |Σ_j W(i,j) − 1|
+  double mean_nonzeros = 0;      ///< mean count per vertex of weights > 1e-5
+  int max_nonzeros = 0;          ///< largest count per vertex of weights > 1e-5
+  double mean_above_tenth = 0;   ///< mean count per vertex of weights > 0.1
 };
 
 /// @param[in] weights  N by H

@@ -34,10 +34,10 @@ struct SimplexOptions {
 };
 
 struct SimplexResult {
-  Eigen::MatrixXd corners;  ///< d by (d+1): the simplex corners
-  Eigen::MatrixXd weights;  ///< N by (d+1): barycentric coordinates of the points (≥ 0, rows sum to 1)
-  int sweeps = 0;           ///< sweeps run
-  int joint_steps = 0;      ///< joint steps accepted
+  Eigen::MatrixXd corners;          ///< d by (d+1): the simplex corners
+  Eigen::MatrixXd weights;          ///< N by (d+1): barycentric coordinates of the points (≥ 0, rows sum to 1)
+  int sweeps = 0;                   ///< sweeps run
+  int joint_steps = 0;              ///< joint steps accepted
   double initial_volume_ratio = 1;  ///< volume of the final simplex / volume of the starting simplex
 };
 

@@ -8,13 +8,13 @@
 namespace hyperskin {
 
 struct SyntheticOptions {
-  int handles = 4;       ///< H bones along the tube. Range [1, 64].
-  int poses = 12;        ///< P. Range [1, 10000].
-  int rings = 48;        ///< vertex rings along the tube (N = rings · segments). Range [2, inf).
-  int segments = 24;     ///< vertices around each ring. Range [3, inf).
+  int handles = 4;         ///< H bones along the tube. Range [1, 64].
+  int poses = 12;          ///< P. Range [1, 10000].
+  int rings = 48;          ///< vertex rings along the tube (N = rings · segments). Range [2, inf).
+  int segments = 24;       ///< vertices around each ring. Range [3, inf).
   double max_angle = 0.6;  ///< largest bone rotation, radians
-  double affine = 0.1;   ///< size of the random non-rigid (scale/shear) part of each transform; 0 = rigid
-  double noise = 0.0;    ///< Gaussian noise added to the deformed positions (non-LBS motion), in tube lengths
+  double affine = 0.1;     ///< size of the random non-rigid (scale/shear) part of each transform; 0 = rigid
+  double noise = 0.0;      ///< Gaussian noise added to the deformed positions (non-LBS motion), in tube lengths
   unsigned seed = 1;
 };
 

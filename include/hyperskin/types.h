@@ -15,7 +15,6 @@
 /// X(c, 3p + k) = T_p(k, c), so that Xᵀ v̄ stacks T_p v̄ over the poses.
 
 #include <Eigen/Core>
-
 #include <stdexcept>
 #include <string>
 #include <vector>

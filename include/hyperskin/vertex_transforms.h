@@ -41,6 +41,7 @@ Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::Matri
 /// matrix per vertex shared by all 3P right-hand sides).
 /// @param[in] animation  N vertices, P ≥ 1 poses
 /// @throws Error(InvalidInput) if the animation has no vertices or no poses.
-VertexTransformsResult estimate_vertex_transforms(const Animation& animation, const VertexTransformsOptions& options = {});
+VertexTransformsResult estimate_vertex_transforms(const Animation& animation,
+                                                  const VertexTransformsOptions& options = {});
 
 }  // namespace hyperskin

@@ -4,7 +4,6 @@
 /// ../shared/data/README.md).
 
 #include <Eigen/Core>
-
 #include <string>
 #include <vector>
 
