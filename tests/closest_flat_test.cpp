@@ -77,3 +77,14 @@ TEST(ClosestFlat, RejectsBadArguments) {
   o.start_fraction = 1.5;
   EXPECT_THROW(fit_closest_flat(s.animation, t.transforms, t.errors, 3, o), Error);
 }
+
+TEST(ClosestFlat, ProjectingOntoTheTrueFlatRecoversTheTrueWeights) {
+  // The local step alone: on an exact LBS animation, the flat through the true handle transforms reproduces every
+  // vertex, and the affine coordinates are the true weights.
+  const SyntheticAnimation s = noisy_tube(0.0);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(s.animation, s.truth.transforms, coords, errors);
+  EXPECT_LT(errors.maxCoeff(), 1e-12 * s.animation.poses.squaredNorm() / s.animation.num_vertices());
+  EXPECT_LT((coords.transpose() - s.truth.weights).cwiseAbs().maxCoeff(), 1e-6);
+}
