@@ -5,6 +5,8 @@ option(HYPERSKIN_BUILD_APP "Build the hyperskin command-line tool" ON)
 option(HYPERSKIN_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(HYPERSKIN_BUILD_BENCH "Build the benchmark program (build/bench/hyperskin_bench)" ON)
 option(HYPERSKIN_NATIVE "Optimise for the building machine's CPU (-march=native)" ON)
+option(HYPERSKIN_SANITIZE "Build everything (library, CLI, tests) with AddressSanitizer and UBSan" OFF)
+option(HYPERSKIN_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; implies HYPERSKIN_SANITIZE)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -14,6 +16,25 @@ include(cmake/dependencies.cmake)
 
 # Warnings, applied PRIVATE to our own targets only.
 set(HYPERSKIN_WARNINGS -Wall -Wextra -Wpedantic -Wno-unknown-pragmas)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # GCC 12 reports false positives: "may be used uninitialized" inside Eigen's AVX-512 kernels (-march=native) and
+  # -Wrestrict inside std::string concatenation (GCC bug 105329).
+  list(APPEND HYPERSKIN_WARNINGS -Wno-maybe-uninitialized)
+endif()
+
+# Sanitizers and fuzzing instrument every target, so they are set here, before any target is defined.
+if(HYPERSKIN_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "HYPERSKIN_FUZZ needs clang (libFuzzer), e.g. -DCMAKE_CXX_COMPILER=clang++-14")
+  endif()
+  set(HYPERSKIN_SANITIZE ON)
+  # Coverage feedback for libFuzzer from the library too; only the fuzz targets link libFuzzer's main.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(HYPERSKIN_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # ---- hyperskin::core: the method. Eigen + OpenMP (+ Clp for the simplex LPs); no I/O, no printing.
 add_library(hyperskin_core
@@ -23,7 +44,9 @@ add_library(hyperskin_core
   src/skinning.cpp
   src/metrics.cpp
   src/fit.cpp
+  src/refine.cpp
   src/synthetic.cpp
+  src/detail/skinning_systems.cpp
 )
 add_library(hyperskin::core ALIAS hyperskin_core)
 target_include_directories(hyperskin_core PUBLIC include PRIVATE src)
@@ -44,11 +67,12 @@ add_library(hyperskin_io
   src/io/npy.cpp
   src/io/dmat.cpp
   src/io/skin_txt.cpp
+  src/io/gltf.cpp
   src/io/detail/text_file.cpp
 )
 add_library(hyperskin::io ALIAS hyperskin_io)
 target_include_directories(hyperskin_io PUBLIC include)
-target_link_libraries(hyperskin_io PUBLIC hyperskin_core)
+target_link_libraries(hyperskin_io PUBLIC hyperskin_core PRIVATE TinyGLTF::TinyGLTF)
 target_compile_options(hyperskin_io PRIVATE ${HYPERSKIN_WARNINGS})
 
 if(HYPERSKIN_BUILD_APP)
@@ -70,4 +94,8 @@ endif()
 
 if(HYPERSKIN_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+
+if(HYPERSKIN_FUZZ)
+  add_subdirectory(fuzz)
 endif()

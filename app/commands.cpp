@@ -1,5 +1,6 @@
 #include "commands.h"
 
+#include <hyperskin/io/gltf.h>
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/io/skin_txt.h>
@@ -14,6 +15,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 
 namespace fs = std::filesystem;
@@ -135,6 +137,43 @@ class StagedDirectory {
   bool committed_ = false;
 };
 
+/// A single output file that appears only when complete: written to a hidden sibling, renamed by commit().
+class StagedFile {
+ public:
+  StagedFile(const std::string& option, const std::string& target, bool force, const std::vector<std::string>& inputs)
+      : target_(target) {
+    std::error_code ec;
+    if (fs::is_directory(target_, ec)) throw Error(ErrorCode::Io, option + " " + target + ": is a directory");
+    if (fs::exists(target_, ec) && !force)
+      throw Error(ErrorCode::Io, option + " " + target + ": exists (use --force to replace it)");
+    for (const auto& in : inputs)
+      if (fs::equivalent(target_, in, ec))
+        throw Error(ErrorCode::InvalidArgument, option + " " + target + ": would overwrite the input " + in);
+    const fs::path parent = fs::absolute(target_).parent_path();
+    if (!fs::is_directory(parent, ec))
+      throw Error(ErrorCode::Io, option + " " + target + ": the directory " + parent.string() + " does not exist");
+    staging_ = parent / ("." + fs::absolute(target_).filename().string() + ".partial-" + std::to_string(getpid()));
+  }
+  ~StagedFile() {
+    std::error_code ec;
+    if (!committed_) fs::remove(staging_, ec);
+  }
+  StagedFile(const StagedFile&) = delete;
+  StagedFile& operator=(const StagedFile&) = delete;
+
+  std::string path() const { return staging_.string(); }
+  void commit() {
+    std::error_code ec;
+    fs::rename(staging_, target_, ec);
+    if (ec) throw Error(ErrorCode::Io, target_.string() + ": cannot move the result into place (" + ec.message() + ")");
+    committed_ = true;
+  }
+
+ private:
+  fs::path target_, staging_;
+  bool committed_ = false;
+};
+
 /// Progress printer for the library's callback; throws Interrupted on Ctrl-C, and asks the library to stop (it then
 /// returns its best result so far) once `deadline` has passed, setting `timed_out`.
 ProgressCallback make_progress(bool quiet, std::chrono::steady_clock::time_point deadline, bool* timed_out) {
@@ -196,7 +235,31 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const auto started = std::chrono::steady_clock::now();
     std::vector<std::string> inputs = args.poses;
     if (!args.rest.empty()) inputs.push_back(args.rest);
+    FitOptions options = args.options;
+    if (args.no_refine) options.refine.max_iterations = 0;
+    const RefineOptions& refine = options.refine;
+    if (args.no_refine && (refine.rigid || refine.max_influences > 0 || refine.solve_rest || refine.smoothness > 0))
+      throw Error(ErrorCode::InvalidArgument,
+                  "--rigid, --max-influences, --smooth and --solve-rest are part of the refinement; drop --no-refine");
+    if (refine.max_influences > options.handles)
+      throw Error(ErrorCode::InvalidArgument, "--max-influences " + std::to_string(refine.max_influences) +
+                                                  " is more than --handles " + std::to_string(options.handles));
+    if (!args.gltf.empty()) {
+      if (!refine.rigid)
+        throw Error(ErrorCode::InvalidArgument,
+                    "--gltf needs --rigid: glTF animation has only rotation, translation and scale per joint, so it "
+                    "cannot play the sheared affine transforms of a default fit");
+      const int limit = io::kGltfMaxInfluences;
+      const int effective = refine.max_influences > 0 ? refine.max_influences : options.handles;
+      if (effective > limit)
+        throw Error(ErrorCode::InvalidArgument,
+                    "--gltf takes at most " + std::to_string(limit) + " influences per vertex (JOINTS_0 and " +
+                        "JOINTS_1); add --max-influences 4 (what most engines use) or up to " +
+                        std::to_string(limit));
+    }
     StagedDirectory out(args.out, args.force, inputs);  // fails now, not after the fit, if --out is unusable
+    std::unique_ptr<StagedFile> glb;
+    if (!args.gltf.empty()) glb = std::make_unique<StagedFile>("--gltf", args.gltf, args.force, inputs);
 
     auto t = std::chrono::steady_clock::now();
     const Animation animation = io::read_animation(args.rest, args.poses);
@@ -210,7 +273,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const auto deadline = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                         std::chrono::duration<double>(args.time_limit));
     FitResult result =
-        fit(animation, args.options, make_progress(common.quiet, deadline, args.time_limit > 0 ? &timed_out : nullptr));
+        fit(animation, options, make_progress(common.quiet, deadline, args.time_limit > 0 ? &timed_out : nullptr));
     if (timed_out)
       result.warnings.push_back("--time-limit " + std::to_string(args.time_limit) +
                                 " s reached: wrote the best rig found so far (E_RMS " +
@@ -222,12 +285,15 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const int H = rig.num_handles();
     io::write_npy(out.file("weights.npy"), {n, H}, Eigen::MatrixXd(rig.weights.transpose()).data());  // row-major
     io::write_npy(out.file("transforms.npy"), {P, H, 3, 4}, transforms_pj34(rig).data());
+    if (rig.rest.size() > 0)
+      io::write_npy(out.file("rest.npy"), {n, 3}, Eigen::MatrixXd(rig.rest.transpose()).data());  // row-major
+    if (glb) io::write_gltf(glb->path(), animation, rig);
     io::write_skin_txt(out.file("skin.txt"), rig,
                        {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
                         "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
                         "E_RMS: " + std::to_string(result.metrics.e_rms)});
     if (args.write_poses) {
-      const Eigen::MatrixXd poses = skin(animation.rest, rig);
+      const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
       fs::create_directory(out.file("poses"));
       for (int p = 0; p < P; ++p)
         io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
@@ -235,7 +301,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     }
     const double seconds_write = seconds_since(t);
 
-    const FitOptions& o = args.options;
+    const FitOptions& o = options;
     json report = {{"hyperskin_version", HYPERSKIN_VERSION},
                    {"inputs",
                     {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
@@ -267,12 +333,20 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                        {"relative_tolerance", o.simplex.relative_tolerance},
                        {"working_set", o.simplex.working_set},
                        {"joint_steps", o.simplex.joint_steps},
-                       {"joint_max_handles", o.simplex.joint_max_handles}}}}},
+                       {"joint_max_handles", o.simplex.joint_max_handles}}},
+                     {"refine",
+                      {{"max_iterations", o.refine.max_iterations},
+                       {"relative_tolerance", o.refine.relative_tolerance},
+                       {"max_influences", o.refine.max_influences},
+                       {"rigid", o.refine.rigid},
+                       {"smoothness", o.refine.smoothness},
+                       {"solve_rest", o.refine.solve_rest}}}}},
                    {"seconds",
                     {{"read", seconds_read},
                      {"vertex_transforms", result.seconds_vertex_transforms},
                      {"closest_flat", result.seconds_closest_flat},
                      {"simplex", result.seconds_simplex},
+                     {"refine", result.seconds_refine},
                      {"write", seconds_write},
                      {"total", seconds_since(started)}}},
                    {"closest_flat",
@@ -281,11 +355,20 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                      {"e_rms", result.flat_e_rms},
                      {"e_rms_history", result.flat_history}}},
                    {"simplex", {{"sweeps", result.simplex_sweeps}}},
+                   {"refine",
+                    {{"iterations", result.refine_iterations},
+                     {"e_rms_before", result.unrefined_metrics.e_rms},
+                     {"e_rms_after", result.metrics.e_rms},
+                     {"max_influences", o.refine.max_influences},
+                     {"rigid", o.refine.rigid},
+                     {"solved_rest", rig.rest.size() > 0},
+                     {"objective_history", result.refine_history}}},
                    {"stopped_early", result.stopped_early},
                    {"warnings", result.warnings},
                    {"metrics", metrics_json(result.metrics, rig, n, P)}};
     write_text(out.file("report.json"), report.dump(2) + "\n");
     out.commit();
+    if (glb) glb->commit();
     if (!common.quiet)
       std::fprintf(stderr, "[done             ] E_RMS %.5g  KG %.4g  max %.3g·d  -> %s  (%.2f s total)\n",
                    result.metrics.e_rms, result.metrics.kg_error, result.metrics.max_distance, args.out.c_str(),
@@ -314,7 +397,14 @@ int run_eval(const EvalArgs& args, const CommonArgs& common) {
     for (int p = 0; p < P; ++p)
       for (int j = 0; j < H; ++j)
         for (int e = 0; e < 12; ++e) rig.transforms(12 * p + e, j) = t.data[(static_cast<size_t>(p) * H + j) * 12 + e];
-    const Metrics m = compare_animations(animation.rest, animation.poses, skin(animation.rest, rig));
+    const std::string rpath = (fs::path(args.rig) / "rest.npy").string();
+    if (fs::exists(rpath)) {  // a rig fitted with --solve-rest carries its own rest positions
+      const io::NpyArray r = io::read_npy(rpath);
+      if (r.shape != std::vector<std::int64_t>{n, 3})
+        throw Error(ErrorCode::InvalidInput, rpath + ": expected shape (" + std::to_string(n) + ", 3)");
+      rig.rest = Eigen::Map<const Eigen::Matrix<double, -1, -1, Eigen::RowMajor>>(r.data.data(), n, 3);
+    }
+    const Metrics m = compare_animations(animation.rest, animation.poses, skin(rig.rest_or(animation.rest), rig));
     const json j = metrics_json(m, rig, n, P);
     if (args.json) {
       std::printf("%s\n", j.dump(2).c_str());

@@ -31,6 +31,8 @@ struct FitArgs {
   std::string out;                 ///< output directory
   bool write_poses = false;
   bool force = false;
+  bool no_refine = false;  ///< --no-refine: options.refine.max_iterations = 0
+  std::string gltf;        ///< --gltf FILE.glb; empty = none
   double time_limit = 0;  ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
   FitOptions options;
 };

@@ -96,6 +96,38 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::Range(2, 1000000));
 
+  auto& rf = fit.options.refine;
+  fit_cmd
+      ->add_option("--refine-iters", rf.max_iterations,
+                   "Refinement: most passes after Step 3 (alternating exact solves of transforms, weights, and with "
+                   "--solve-rest the rest positions)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000));
+  fit_cmd->add_flag("--no-refine", fit.no_refine, "Refinement: off (the paper's rig: Step 3's simplex as it is)");
+  fit_cmd
+      ->add_option("--refine-tol", rf.relative_tolerance,
+                   "Refinement: stop when a pass lowers the error by less than this fraction")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.999999));
+  fit_cmd
+      ->add_option("-K,--max-influences", rf.max_influences,
+                   "At most K non-zero weights per vertex (game engines take 4 or 8; 0 = no limit)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  fit_cmd->add_flag("--rigid", rf.rigid,
+                    "Every handle transform a rotation + translation in every pose (required by --gltf)");
+  fit_cmd
+      ->add_option("--smooth", rf.smoothness,
+                   "Weight of the Laplacian smoothness of the weights over the mesh edges (1 = a weight jump of 1 "
+                   "across an edge costs an E_RMS of 1 at a vertex; try 10 to 1000)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  fit_cmd->add_flag("--solve-rest", rf.solve_rest,
+                    "Re-estimate the rest positions too; the rig then carries its own rest.npy (N x 3)");
+  fit_cmd->add_option("--gltf", fit.gltf,
+                      "Also write a binary glTF 2.0 file (.glb) with the rest mesh, a skin and one keyframe per pose; "
+                      "needs --rigid and at most 8 influences (-K)");
+
   // ---- eval
   EvalArgs eval;
   CLI::App* eval_cmd = cli.add_subcommand("eval", "Measure a rig (weights.npy, transforms.npy) against an animation");

@@ -9,11 +9,12 @@
 #include <random>
 
 #include "detail/parallel.h"
+#include "detail/skinning_systems.h"
 
 namespace hyperskin {
 namespace {
 
-constexpr int kBlock = 256;  // vertices per parallel block (fixed, so results do not depend on the thread count)
+constexpr int kBlock = detail::kVertexBlock;
 
 /// Top `rank` principal directions (12P by rank, orthonormal columns) of the columns of `data` (12P by n, already
 /// centred), by randomized subspace iteration (Halko, Martinsson, Tropp 2011) with a fixed seed.
@@ -86,38 +87,7 @@ class FlatSolver {
 
   /// Global step: the W minimising Σ ω_i |V̄_i W z_i − v'_i|² for fixed z (not normalised).
   Eigen::MatrixXd global_step(const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) const {
-    const int m = 4 * h_;
-    struct Sums {
-      Eigen::MatrixXd lhs, rhs;
-      Sums& operator+=(const Sums& o) {
-        lhs += o.lhs;
-        rhs += o.rhs;
-        return *this;
-      }
-    };
-    // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ z_i (4H): the normal equations of all 3P blocks.
-    Sums sums = detail::parallel_block_sum<Sums>(
-        n_, kBlock,
-        [&] {
-          return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows_)};
-        },
-        [&](int b, int e, Sums& out) {
-          thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see local_step)
-          k.resize(m, e - b);
-          kw.resize(m, e - b);
-          for (int i = b; i < e; ++i)
-            for (int a = 0; a < 4; ++a) k.block(a * h_, i - b, h_, 1) = vbar_(a, i) * coords.col(i);
-          kw.noalias() = k * omega.segment(b, e - b).asDiagonal();
-          out.lhs.noalias() += kw * k.transpose();
-          out.rhs.noalias() += kw * poses_.middleCols(b, e - b).transpose();
-        });
-    const double ridge = 1e-13 * sums.lhs.trace() / m + 1e-300;
-    sums.lhs.diagonal().array() += ridge;
-    const Eigen::MatrixXd x = sums.lhs.llt().solve(sums.rhs);  // 4H by 3P
-    Eigen::MatrixXd flat(4 * rows_, h_);
-    for (int r = 0; r < rows_; ++r)
-      for (int a = 0; a < 4; ++a) flat.row(4 * r + a) = x.block(a * h_, r, h_, 1).transpose();
-    return flat;
+    return detail::solve_transforms(vbar_, poses_, coords, omega);
   }
 
   /// Moves every column to unit distance from the columns' centroid (same affine hull, better conditioning).
@@ -136,39 +106,10 @@ class FlatSolver {
   void local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::MatrixXd& coords, Eigen::VectorXd& errors,
                   Eigen::VectorXd& omega) const {
     const int H = h_;
-    // W^(a): the rows 4r + a of W (3P by H). A_i = Σ_a v̄_a W^(a), so Q_i = A_iᵀA_i = Σ_ab v̄_a v̄_b W^(a)ᵀW^(b)
-    // comes from 10 precomputed H by H matrices instead of 3P outer products.
-    std::array<Eigen::MatrixXd, 4> wa;
-    for (int a = 0; a < 4; ++a) {
-      wa[a].resize(rows_, H);
-      for (int r = 0; r < rows_; ++r) wa[a].row(r) = flat.row(4 * r + a);
-    }
-    // Column t of `gram` is the H by H matrix of pair t = (a ≤ b), symmetrised: then Q_i for a whole block of
-    // vertices is one product gram · C, with C(t, i) = v̄_a v̄_b.
-    Eigen::MatrixXd gram(H * H, 10);
-    std::array<std::pair<int, int>, 10> pairs;
-    int t = 0;
-    for (int a = 0; a < 4; ++a)
-      for (int b = a; b < 4; ++b, ++t) {
-        pairs[t] = {a, b};
-        const Eigen::MatrixXd g = wa[a].transpose() * wa[b];
-        Eigen::Map<Eigen::MatrixXd>(gram.col(t).data(), H, H) = a == b ? g : Eigen::MatrixXd(g + g.transpose());
-      }
-    Eigen::MatrixXd wcat(rows_, 4 * H);
-    for (int a = 0; a < 4; ++a) wcat.middleCols(a * H, H) = wa[a];
-
+    const detail::VertexSystems systems(flat);
     detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
-      // ℓ_i = A_iᵀ v'_i = Σ_a v̄_a W^(a)ᵀ v'_i: one product for the whole block.
-      // Per-thread buffers, kept from block to block: these are large enough that fresh allocations would go to
-      // mmap and cost a page fault per page every time.
-      thread_local Eigen::MatrixXd projections, products, q_all;
-      projections.resize(4 * H, e - b);
-      products.resize(10, e - b);
-      q_all.resize(H * H, e - b);
-      projections.noalias() = wcat.transpose() * poses_.middleCols(b, e - b);  // 4H by block
-      for (int i = b; i < e; ++i)
-        for (int k = 0; k < 10; ++k) products(k, i - b) = vbar_(pairs[k].first, i) * vbar_(pairs[k].second, i);
-      q_all.noalias() = gram * products;  // column i − b: Q_i as an H by H matrix
+      thread_local Eigen::MatrixXd q_all, l_all;  // per-thread buffers, kept from block to block
+      systems.compute(vbar_, poses_, b, e, q_all, l_all);
       Eigen::MatrixXd q(H, H), qinv(H, H), rhs(H, 2);
       Eigen::VectorXd l(H), u(H), v(H), z(H);
       Eigen::LLT<Eigen::MatrixXd> llt(H);
@@ -177,8 +118,7 @@ class FlatSolver {
       probe.normalize();
       for (int i = b; i < e; ++i) {
         q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(i - b).data(), H, H);
-        l.setZero();
-        for (int a = 0; a < 4; ++a) l += vbar_(a, i) * projections.block(a * H, i - b, H, 1);
+        l = l_all.col(i - b);
         // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex
         // that the flat cannot tell apart) solvable; it picks the minimum-norm-like answer there.
         const double ridge = 1e-12 * q.trace() / H + 1e-300;

@@ -85,11 +85,33 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   result.rig = simplex_rig(step2.flat, step2.coords, options.simplex, count_sweeps);
   result.simplex_sweeps = sweeps;
   result.seconds_simplex = seconds_since(t);
+  {
+    Rig unrefined = result.rig;
+    denormalize_transforms(unrefined.transforms, centre, scale);
+    result.unrefined_metrics = compare_animations(animation.rest, animation.poses, skin(animation.rest, unrefined));
+  }
+  relay(Progress{"simplex", "simplex found", sweeps, result.unrefined_metrics.e_rms, result.seconds_simplex});
+
+  const RefineOptions& refine = options.refine;
+  if (refine.max_iterations > 0 && !stop) {
+    t = std::chrono::steady_clock::now();
+    RefineResult refined = refine_rig(unit, result.rig, refine, relay);
+    result.seconds_refine = seconds_since(t);
+    result.refine_iterations = refined.iterations;
+    for (double h : refined.history) result.refine_history.push_back(e_rms(h));
+    const double refined_e_rms = compare_animations(unit.rest, unit.poses, skin(refined.rig.rest_or(unit.rest),
+                                                                                 refined.rig)).e_rms;
+    // The plain refinement cannot make the error worse; guard against rounding all the same.
+    const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
+    if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) result.rig = std::move(refined.rig);
+    relay(Progress{"refine", "rig refined", refined.iterations, refined_e_rms, result.seconds_refine});
+  }
   result.stopped_early = stop || step2.stopped_early;
 
   denormalize_transforms(result.rig.transforms, centre, scale);
-  result.metrics = compare_animations(animation.rest, animation.poses, skin(animation.rest, result.rig));
-  relay(Progress{"simplex", "simplex found", sweeps, result.metrics.e_rms, result.seconds_simplex});
+  if (result.rig.rest.size() > 0) result.rig.rest = (result.rig.rest * scale).rowwise() + centre.transpose();
+  result.metrics =
+      compare_animations(animation.rest, animation.poses, skin(result.rig.rest_or(animation.rest), result.rig));
   return result;
 }
 

@@ -46,7 +46,13 @@ SyntheticAnimation make_synthetic_animation(const SyntheticOptions& o) {
     const double angle = std::atan2(anim.rest(i, 2), anim.rest(i, 1));
     for (int j = 0; j < H; ++j) {
       const double t = (anim.rest(i, 0) - centres(j, 0)) / sigma;
-      out.truth.weights(i, j) = std::exp(-t * t) * (1.0 + swirl(j) * std::sin(angle + phase(j))) + 1e-12;
+      const double falloff = std::exp(-t * t) * (1.0 + swirl(j) * std::sin(angle + phase(j)));
+      out.truth.weights(i, j) = o.weight_cutoff > 0 ? std::max(falloff - o.weight_cutoff, 0.0) : falloff + 1e-12;
+    }
+    if (out.truth.weights.row(i).sum() == 0) {  // past the cutoff of every bone: the nearest bone alone
+      Eigen::Index j;
+      (centres.col(0).array() - anim.rest(i, 0)).abs().minCoeff(&j);
+      out.truth.weights(i, j) = 1.0;
     }
     out.truth.weights.row(i) /= out.truth.weights.row(i).sum();
   }

@@ -80,6 +80,13 @@ Eigen::Matrix3Xd vertex_normals(const Eigen::MatrixXd& positions, int row, const
 
 Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces, int k) {
   const int n = static_cast<int>(rest.rows());
+  // The faces come from the caller (read_obj checks its own): an index out of range would write outside `adjacent`.
+  if (faces.rows() > 0 && faces.cols() != 3)
+    throw Error(ErrorCode::InvalidInput, "faces must be F by 3, got " + std::to_string(faces.cols()) + " columns");
+  if (faces.size() > 0 && (faces.minCoeff() < 0 || faces.maxCoeff() >= n))
+    throw Error(ErrorCode::InvalidInput, "face index " +
+                                             std::to_string(faces.minCoeff() < 0 ? faces.minCoeff() : faces.maxCoeff()) +
+                                             " out of range (" + std::to_string(n) + " vertices)");
   std::vector<std::vector<int>> adjacent(n);
   for (int f = 0; f < faces.rows(); ++f)
     for (int e = 0; e < 3; ++e) {

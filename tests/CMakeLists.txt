@@ -12,6 +12,14 @@ function(hyperskin_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test cli_test)
+foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test refine_test cli_test)
   hyperskin_test(${t})
 endforeach()
+
+# glTF export: reads the files back with tinygltf, and runs the Khronos validator (tools/gltf-validate, installed by
+# scripts/install-deps.sh) with node; that case skips itself when node or the validator is missing.
+find_program(HYPERSKIN_NODE node)
+hyperskin_test(gltf_test)
+target_link_libraries(gltf_test PRIVATE TinyGLTF::TinyGLTF)
+target_compile_definitions(gltf_test PRIVATE HYPERSKIN_NODE="${HYPERSKIN_NODE}"
+  HYPERSKIN_GLTF_VALIDATOR="${CMAKE_SOURCE_DIR}/tools/gltf-validate/validate.mjs")

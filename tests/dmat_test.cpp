@@ -28,6 +28,8 @@ TEST(ReadDmat, ColumnMajor) {
 
   write_file(path, "0 0\n");
   EXPECT_EQ(read_dmat(path).size(), 0);
+  write_file(path, "5 0\n");  // 5 columns, no rows
+  EXPECT_EQ(read_dmat(path).cols(), 5);
 }
 
 TEST(ReadDmat, Errors) {
@@ -48,6 +50,9 @@ TEST(ReadDmat, Errors) {
   check("2 2\n1 2\n3 oops\n", ":3: malformed number 'oops'");
   check("2 2\n1 2\n3 nan\n", ":3: malformed number 'nan'");
   check("2000000000 2000000000\n1 2 3\n", "too short");
+  // Found by fuzz/fuzz_dmat: an empty matrix with a huge dimension was accepted, and looping over it hung.
+  check("6666000814262610157 0\n", "bad DMAT header");
+  check("0 2147483648\n", "bad DMAT header");
   check(std::string("2 2\n1 2 \0\x7f 4\n", 13), ":2: malformed number");
   expect_error([&] { read_dmat(dir.file("missing.dmat")); }, ErrorCode::Io, {dir.file("missing.dmat")});
 }

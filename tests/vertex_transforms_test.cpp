@@ -35,7 +35,9 @@ TEST(VertexTransforms, OneRigidMotionIsRecoveredAtEveryVertex) {
     }
     EXPECT_LT(r.errors.maxCoeff(), 1e-9) << "faces " << faces;
     // With normals (faces present) the transform is fully determined, so all vertices give the same one.
-    if (faces) EXPECT_LT((r.transforms.colwise() - r.transforms.col(0)).cwiseAbs().maxCoeff(), 1e-6);
+    if (faces) {
+      EXPECT_LT((r.transforms.colwise() - r.transforms.col(0)).cwiseAbs().maxCoeff(), 1e-6);
+    }
   }
 }
 
@@ -88,6 +90,31 @@ TEST(VertexTransforms, NeighborhoodsAreOneRingsOrNearestNeighbours) {
   const std::vector<int> lonely(n.neighbors.begin() + n.offsets[3], n.neighbors.begin() + n.offsets[4]);
   ASSERT_EQ(lonely.size(), 2u);
   EXPECT_NE(std::find(lonely.begin(), lonely.end(), 4), lonely.end());
+}
+
+// Found by fuzz/fuzz_fit: a face index outside [0, N) wrote outside the adjacency lists (heap-buffer-overflow).
+TEST(VertexTransforms, RejectsFaceIndicesOutOfRange) {
+  Eigen::MatrixXd rest(3, 3);
+  rest << 0, 0, 0, 1, 0, 0, 0, 1, 0;
+  for (int bad : {-1, 3, 1000}) {
+    Eigen::MatrixXi faces(2, 3);
+    faces << 0, 1, 2, 0, 1, bad;
+    EXPECT_THROW(mesh_neighborhoods(rest, faces, 2), Error) << bad;
+    Animation a;
+    a.rest = rest;
+    a.faces = faces;
+    a.poses = rest.transpose();  // one pose, equal to the rest pose
+    try {
+      estimate_vertex_transforms(a);
+      ADD_FAILURE() << "no error for face index " << bad;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::InvalidInput);
+      EXPECT_NE(std::string(e.what()).find("out of range"), std::string::npos) << e.what();
+    }
+  }
+  Eigen::MatrixXi two_columns(1, 2);
+  two_columns << 0, 1;
+  EXPECT_THROW(mesh_neighborhoods(rest, two_columns, 2), Error);
 }
 
 TEST(VertexTransforms, RejectsEmptyAnimation) {

@@ -14,6 +14,9 @@ struct SyntheticOptions {
   int segments = 24;       ///< vertices around each ring. Range [3, inf).
   double max_angle = 0.6;  ///< largest bone rotation, radians
   double affine = 0.1;     ///< size of the random non-rigid (scale/shear) part of each transform; 0 = rigid
+  /// Sparse weights: every bone's falloff minus this, clipped at 0 (0.1 gives at most 2 influences per vertex and
+  /// vertices that move with one bone alone). 0 = dense weights (every bone influences every vertex).
+  double weight_cutoff = 0.0;
   double noise = 0.0;      ///< Gaussian noise added to the deformed positions (non-LBS motion), in tube lengths
   unsigned seed = 1;
 };

@@ -59,7 +59,11 @@ struct Rig {
   Eigen::MatrixXd weights;  ///< N by H, every row ≥ 0 and summing to 1
   /// 12P by H: column j is handle j's 12P vector (see the notation above): entry 12p + 4k + c = T_{p,j}(k, c).
   Eigen::MatrixXd transforms;
+  /// N by 3: the rig's own rest positions when it was fitted with them (--solve-rest); empty = the animation's.
+  Eigen::MatrixXd rest;
 
+  /// The rest positions to skin: the rig's own if it has them, else `given` (the animation's).
+  const Eigen::MatrixXd& rest_or(const Eigen::MatrixXd& given) const { return rest.size() > 0 ? rest : given; }
   int num_vertices() const { return static_cast<int>(weights.rows()); }
   int num_handles() const { return static_cast<int>(weights.cols()); }
   int num_poses() const { return static_cast<int>(transforms.rows() / 12); }

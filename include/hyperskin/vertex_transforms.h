@@ -35,12 +35,13 @@ struct Neighborhoods {
 /// @param[in] rest   N by 3 rest positions
 /// @param[in] faces  F by 3 triangles (0-based); may be empty
 /// @param[in] k      neighbours for vertices in no face
+/// @throws Error(InvalidInput) if faces is not F by 3 or holds an index outside [0, N).
 Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces, int k);
 
 /// Step 1: least-squares affine transform of every vertex's neighbourhood, for all poses at once (one 4x4 normal
 /// matrix per vertex shared by all 3P right-hand sides).
 /// @param[in] animation  N vertices, P ≥ 1 poses
-/// @throws Error(InvalidInput) if the animation has no vertices or no poses.
+/// @throws Error(InvalidInput) if the animation has no vertices or no poses, or a face index outside [0, N).
 VertexTransformsResult estimate_vertex_transforms(const Animation& animation,
                                                   const VertexTransformsOptions& options = {});
 

@@ -2,6 +2,7 @@
 #include <hyperskin/types.h>
 
 #include <charconv>
+#include <climits>
 #include <string_view>
 #include <system_error>
 
@@ -46,20 +47,22 @@ std::vector<double> parse_numbers(const std::string& path, std::string_view text
 
 }  // namespace
 
-Eigen::MatrixXd read_dmat(const std::string& path) {
-  const std::string text = read_whole_file(path);
-  const std::string_view all(text);
+Eigen::MatrixXd read_dmat(const std::string& path) { return parse_dmat(read_whole_file(path), path); }
+
+Eigen::MatrixXd parse_dmat(std::string_view all, const std::string& path) {
   const std::size_t newline = all.find('\n');
   const std::string_view header_line = all.substr(0, newline);
   const std::string_view body = newline == std::string_view::npos ? std::string_view() : all.substr(newline + 1);
 
-  // Header: "cols rows".
+  // Header: "cols rows". Each dimension must fit in an int, like every count in hyperskin: an empty matrix is never
+  // checked against the file's size, and a 0 by 10^18 matrix would hang whatever loops over its columns.
   std::vector<long long> dims;
   bool header_ok = true;
   for_each_token(header_line, 1, [&](std::string_view token, long) {
     long long value = -1;
     const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
-    if (ec != std::errc() || end != token.data() + token.size() || value < 0) header_ok = false;
+    if (ec != std::errc() || end != token.data() + token.size() || value < 0 || value > INT_MAX)
+      header_ok = false;
     dims.push_back(value);
   });
   if (!header_ok || dims.size() != 2)
@@ -81,7 +84,10 @@ Eigen::MatrixXd read_dmat(const std::string& path) {
 }
 
 std::vector<Eigen::Matrix<double, 3, 4>> read_tmat(const std::string& path) {
-  const std::string text = read_whole_file(path);
+  return parse_tmat(read_whole_file(path), path);
+}
+
+std::vector<Eigen::Matrix<double, 3, 4>> parse_tmat(std::string_view text, const std::string& path) {
   const std::vector<double> values = parse_numbers(path, text, 1);
   if (values.empty()) throw Error(ErrorCode::InvalidInput, path + ": no transforms (empty file)");
   if (values.size() % 12 != 0)

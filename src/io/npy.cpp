@@ -22,7 +22,7 @@ static_assert(std::endian::native == std::endian::little, "npy I/O assumes a lit
 constexpr std::string_view kMagic = "\x93NUMPY";
 constexpr std::size_t kHeaderAlignment = 64;  // numpy pads the header so that the data starts 64-byte aligned
 
-std::uint32_t read_le(const std::string& bytes, std::size_t offset, int width) {
+std::uint32_t read_le(std::string_view bytes, std::size_t offset, int width) {
   std::uint32_t value = 0;
   for (int k = width - 1; k >= 0; --k) value = (value << 8) | static_cast<unsigned char>(bytes[offset + k]);
   return value;
@@ -176,9 +176,10 @@ void write_npy(const std::string& path, const std::vector<std::int64_t>& shape, 
   write_whole_file(path, bytes);
 }
 
-NpyArray read_npy(const std::string& path) {
-  const std::string bytes = read_whole_file(path);
-  if (bytes.size() < kMagic.size() + 4 || std::string_view(bytes).substr(0, kMagic.size()) != kMagic)
+NpyArray read_npy(const std::string& path) { return parse_npy(read_whole_file(path), path); }
+
+NpyArray parse_npy(std::string_view bytes, const std::string& path) {
+  if (bytes.size() < kMagic.size() + 4 || bytes.substr(0, kMagic.size()) != kMagic)
     throw Error(ErrorCode::InvalidInput, path + ": not a .npy file (bad magic string)");
 
   // Version 1.x stores the header length in 2 bytes, 2.x and 3.x in 4.
@@ -192,7 +193,7 @@ NpyArray read_npy(const std::string& path) {
   if (header_length > bytes.size() - header_start)
     throw Error(ErrorCode::InvalidInput, path + ": truncated .npy header");
 
-  const NpyHeader header = HeaderParser(std::string_view(bytes).substr(header_start, header_length), path).parse();
+  const NpyHeader header = HeaderParser(bytes.substr(header_start, header_length), path).parse();
   std::size_t item_size = 0;
   if (header.descr == "<f8")
     item_size = 8;

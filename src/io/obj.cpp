@@ -103,9 +103,10 @@ bool is_digit(char ch) { return ch >= '0' && ch <= '9'; }
 
 }  // namespace
 
-ObjMesh read_obj(const std::string& path) {
-  const std::string text = read_whole_file(path);
-  if (text.find('\0') != std::string::npos)
+ObjMesh read_obj(const std::string& path) { return parse_obj(read_whole_file(path), path); }
+
+ObjMesh parse_obj(std::string_view text, const std::string& path) {
+  if (text.find('\0') != std::string_view::npos)
     throw Error(ErrorCode::InvalidInput, path + ": not an OBJ file (binary data)");
 
   std::vector<double> coords;  // x y z per vertex

@@ -118,9 +118,10 @@ void write_skin_txt(const std::string& path, const Rig& rig, const std::vector<s
   write_whole_file(path, out);
 }
 
-Rig read_skin_txt(const std::string& path) {
-  const std::string text = read_whole_file(path);
-  if (text.find('\0') != std::string::npos)
+Rig read_skin_txt(const std::string& path) { return parse_skin_txt(read_whole_file(path), path); }
+
+Rig parse_skin_txt(std::string_view text, const std::string& path) {
+  if (text.find('\0') != std::string_view::npos)
     throw Error(ErrorCode::InvalidInput, path + ": not a skin.txt file (binary data)");
 
   enum class Section { None, ObjFilename, BoneAnimation, VertexWeights };

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace hyperskin::io {
@@ -22,5 +23,11 @@ void write_npy(const std::string& path, const std::vector<std::int64_t>& shape, 
 /// @throws Error(Io) if unreadable; Error(InvalidInput) naming the file for a bad magic string, header, dtype or a
 ///         file shorter than its header says.
 NpyArray read_npy(const std::string& path);
+
+/// Parses the contents of a .npy file held in memory, as read_npy does (read_npy reads the file and calls this).
+/// @param[in] bytes  the file's bytes
+/// @param[in] name   the file name that error messages start with
+/// @throws Error(InvalidInput) as read_npy does.
+NpyArray parse_npy(std::string_view bytes, const std::string& name);
 
 }  // namespace hyperskin::io

@@ -5,6 +5,7 @@
 #include <hyperskin/types.h>
 
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace hyperskin::io {
@@ -21,6 +22,12 @@ struct ObjMesh {
 ///         a face index out of range or zero, a face with fewer than 3 vertices, NaN/infinite coordinates, a file
 ///         with no vertices, or binary data (NUL bytes).
 ObjMesh read_obj(const std::string& path);
+
+/// Parses the contents of an OBJ file held in memory, as read_obj does (read_obj reads the file and calls this).
+/// @param[in] text  the file's bytes
+/// @param[in] name  the file name that error messages start with
+/// @throws Error(InvalidInput) as read_obj does.
+ObjMesh parse_obj(std::string_view text, const std::string& name);
 
 /// Writes `v` and `f` lines (1-based), positions with 9 significant digits.
 /// @param[in] vertices  n by 3

@@ -13,6 +13,7 @@
 #include <hyperskin/types.h>
 
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace hyperskin::io {
@@ -29,5 +30,12 @@ void write_skin_txt(const std::string& path, const Rig& rig, const std::vector<s
 /// Weights a vertex line does not list are 0.
 /// @throws Error(Io) if unreadable; Error(InvalidInput) naming the file and line for malformed content.
 Rig read_skin_txt(const std::string& path);
+
+/// Parses the contents of a skin.txt file held in memory, as read_skin_txt does (read_skin_txt reads the file and
+/// calls this).
+/// @param[in] text  the file's bytes
+/// @param[in] name  the file name that error messages start with
+/// @throws Error(InvalidInput) as read_skin_txt does.
+Rig parse_skin_txt(std::string_view text, const std::string& name);
 
 }  // namespace hyperskin::io

@@ -1,0 +1,67 @@
+#pragma once
+/// @file gltf.h
+/// Binary glTF 2.0 (.glb) export of a rigid rig: the rest mesh, skinned to one joint per handle, and one animation
+/// with a keyframe per pose. Any glTF viewer or engine (Blender, three.js, Godot, ...) then plays the fitted
+/// animation.
+///
+/// What the file holds (everything in the GLB's one binary chunk):
+/// - a scene with two root nodes: the mesh node (named GltfOptions::name) and the skeleton root (`<name>_skeleton`,
+///   the identity, also the skin's `skeleton`), whose children are the H joints `handle_<j>`;
+/// - the mesh: POSITION (float VEC3, with min/max), NORMAL (area-weighted face normals; only if F > 0), indices
+///   (UNSIGNED_INT triangles; without faces the primitive is a point cloud), JOINTS_0/WEIGHTS_0 and, when some vertex
+///   has more than 4 influences, JOINTS_1/WEIGHTS_1. Joints are UNSIGNED_BYTE (UNSIGNED_SHORT for H > 256), weights
+///   FLOAT: each vertex's non-zero weights, largest first, renormalised in float to sum to 1; unused slots hold
+///   joint 0 with weight 0;
+/// - the skin: joint j rests at c_j, the weight-weighted centroid of the rest vertices (the centroid of all of them
+///   for a handle with no weight), its inverse bind matrix is translate(−c_j);
+/// - the animation (if P ≥ 1): keyframe p at time p / frames_per_second, LINEAR translation and rotation channels per
+///   joint. Joint j's transform in pose p is T_{p,j} · translate(c_j): rotation R_{p,j} (a unit quaternion x, y, z, w,
+///   sign-aligned with the previous keyframe so that interpolation takes the short way) and translation
+///   R_{p,j} c_j + t_{p,j}. Skinning with it (joint matrix = global transform · inverse bind matrix = T_{p,j})
+///   reproduces v'_{p,i} = Σ_j W(i,j) · T_{p,j} · v̄_i up to float precision.
+
+#include <hyperskin/types.h>
+
+#include <string>
+
+namespace hyperskin::io {
+
+/// Options of write_gltf.
+struct GltfOptions {
+  /// Keyframe rate of the animation: pose p (0-based) is shown at time p / frames_per_second seconds. Range (0, inf).
+  double frames_per_second = 24;
+  /// Name of the scene, the mesh, its node and the animation (valid UTF-8; may be empty). The skeleton root is
+  /// `<name>_skeleton`, the joints `handle_0` ... `handle_<H-1>`.
+  std::string name = "hyperskin";
+};
+
+/// The most influences (non-zero weights) per vertex that write_gltf exports: two JOINTS_n/WEIGHTS_n sets of 4.
+inline constexpr int kGltfMaxInfluences = 8;
+
+/// How far from a rotation a transform's linear part R may be for write_gltf: max |RᵀR − I| (entry-wise).
+inline constexpr double kGltfRotationTolerance = 1e-6;
+
+/// Writes a rigid rig as a binary glTF 2.0 file (see the file comment for its content).
+/// @param[in] path        the .glb file to write (replaced if it exists; its directory must exist)
+/// @param[in] rest        N by 3 rest positions, finite, N ≥ 1
+/// @param[in] faces       F by 3 triangles, 0-based indices below N (may have 0 rows: exported as points)
+/// @param[in] weights     N by H, H ≥ 1: finite, ≥ 0 (entries down to −1e-6 count as 0), rows summing to 1 (to 1e-3;
+///                        they are renormalised), at most kGltfMaxInfluences non-zero entries per row
+/// @param[in] transforms  12P by H in the Rig layout (entry 12p + 4k + c = T_{p,j}(k, c)), finite; every T_{p,j} =
+///                        [R | t] with R a rotation: max |RᵀR − I| ≤ kGltfRotationTolerance and det R > 0. P may be 0
+///                        (no animation).
+/// @param[in] options     see GltfOptions
+/// @throws Error(InvalidArgument) for a frames_per_second that is not positive and finite, or a name that is not
+///         valid UTF-8; Error(InvalidInput) naming the bad entry for sizes that disagree, non-finite values, a face
+///         index out of range, weights that are negative, do not sum to 1 or have more than kGltfMaxInfluences
+///         non-zeros in a row, more than 65536 handles, or a transform that is not a rotation (glTF animation cannot
+///         express shear or scale: fit a rigid rig); Error(Io) naming path if the file cannot be written.
+void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces,
+                const Eigen::MatrixXd& weights, const Eigen::MatrixXd& transforms, const GltfOptions& options = {});
+
+/// write_gltf(path, rig.rest_or(animation.rest), animation.faces, rig.weights, rig.transforms, options): the rig
+/// fitted to animation, skinning its own rest positions if it has them (the poses themselves are not written; the
+/// glTF animation replays the rig).
+void write_gltf(const std::string& path, const Animation& animation, const Rig& rig, const GltfOptions& options = {});
+
+}  // namespace hyperskin::io

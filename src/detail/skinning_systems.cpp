@@ -1,0 +1,86 @@
+#include "skinning_systems.h"
+
+#include <Eigen/Dense>
+
+#include "parallel.h"
+
+namespace hyperskin::detail {
+
+VertexSystems::VertexSystems(const Eigen::MatrixXd& transforms) : h_(static_cast<int>(transforms.cols())) {
+  const int H = h_, rows = static_cast<int>(transforms.rows() / 4);  // 3P
+  std::array<Eigen::MatrixXd, 4> wa;
+  for (int a = 0; a < 4; ++a) {
+    wa[a].resize(rows, H);
+    for (int r = 0; r < rows; ++r) wa[a].row(r) = transforms.row(4 * r + a);
+  }
+  gram_.resize(H * H, 10);
+  int t = 0;
+  for (int a = 0; a < 4; ++a)
+    for (int b = a; b < 4; ++b, ++t) {
+      pairs_[t] = {a, b};
+      const Eigen::MatrixXd g = wa[a].transpose() * wa[b];
+      Eigen::Map<Eigen::MatrixXd>(gram_.col(t).data(), H, H) = a == b ? g : Eigen::MatrixXd(g + g.transpose());
+    }
+  wcat_.resize(rows, 4 * H);
+  for (int a = 0; a < 4; ++a) wcat_.middleCols(a * H, H) = wa[a];
+}
+
+void VertexSystems::compute(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int b, int e,
+                            Eigen::MatrixXd& q_all, Eigen::MatrixXd& l_all) const {
+  const int H = h_, count = e - b;
+  // Per-thread buffers, kept from call to call: fresh allocations of this size would go to mmap and cost a page
+  // fault per page every time.
+  thread_local Eigen::MatrixXd projections, products;
+  projections.resize(4 * H, count);
+  products.resize(10, count);
+  projections.noalias() = wcat_.transpose() * poses.middleCols(b, count);  // row a·H + j: T^(a)_jᵀ v'_i
+  for (int i = 0; i < count; ++i)
+    for (int k = 0; k < 10; ++k) products(k, i) = vbar(pairs_[k].first, b + i) * vbar(pairs_[k].second, b + i);
+  q_all.resize(H * H, count);
+  q_all.noalias() = gram_ * products;
+  l_all.resize(H, count);
+  for (int i = 0; i < count; ++i) {
+    auto l = l_all.col(i);
+    l = vbar(0, b + i) * projections.block(0, i, H, 1);
+    for (int a = 1; a < 4; ++a) l += vbar(a, b + i) * projections.block(a * H, i, H, 1);
+  }
+}
+
+Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) {
+  const int n = static_cast<int>(coords.cols()), H = static_cast<int>(coords.rows());
+  const int rows = static_cast<int>(poses.rows()), m = 4 * H;
+  struct Sums {
+    Eigen::MatrixXd lhs, rhs;
+    Sums& operator+=(const Sums& o) {
+      lhs += o.lhs;
+      rhs += o.rhs;
+      return *this;
+    }
+  };
+  // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ c_i (4H): the normal equations of all 3P rows.
+  Sums sums = parallel_block_sum<Sums>(
+      n, kVertexBlock, [&] { return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows)}; },
+      [&](int b, int e, Sums& out) {
+        thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see VertexSystems::compute)
+        k.resize(m, e - b);
+        kw.resize(m, e - b);
+        for (int i = b; i < e; ++i)
+          for (int a = 0; a < 4; ++a) k.block(a * H, i - b, H, 1) = vbar(a, i) * coords.col(i);
+        if (omega.size() > 0)
+          kw.noalias() = k * omega.segment(b, e - b).asDiagonal();
+        else
+          kw = k;
+        out.lhs.noalias() += kw * k.transpose();
+        out.rhs.noalias() += kw * poses.middleCols(b, e - b).transpose();
+      });
+  const double ridge = 1e-13 * sums.lhs.trace() / m + 1e-300;
+  sums.lhs.diagonal().array() += ridge;
+  const Eigen::MatrixXd x = sums.lhs.llt().solve(sums.rhs);  // 4H by 3P
+  Eigen::MatrixXd transforms(4 * rows, H);
+  for (int r = 0; r < rows; ++r)
+    for (int a = 0; a < 4; ++a) transforms.row(4 * r + a) = x.block(a * H, r, H, 1).transpose();
+  return transforms;
+}
+
+}  // namespace hyperskin::detail

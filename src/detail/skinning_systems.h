@@ -1,0 +1,53 @@
+#pragma once
+/// @file skinning_systems.h
+/// The two least-squares systems that Step 2 and the refinement share. Both come from the skinning energy
+///   E = Σ_i ω_i |Σ_j c_ji T_j v̄_i − v'_i|²     (T: 12P by H, c_i: H coefficients of vertex i, v'_i ∈ R^{3P}).
+/// For fixed transforms it is a quadratic in each c_i:  c_iᵀ Q_i c_i − 2 ℓ_iᵀ c_i + |v'_i|²  (VertexSystems).
+/// For fixed coefficients it is one linear least-squares problem in T (solve_transforms).
+
+#include <Eigen/Core>
+#include <array>
+#include <utility>
+
+namespace hyperskin::detail {
+
+/// Q_i = A_iᵀA_i and ℓ_i = A_iᵀv'_i for A_i = [T_{p,j} v̄_i] (3P by H), for many vertices at once.
+/// A_i = Σ_a v̄_ia T^(a) with T^(a) the rows 4r + a of T (3P by H), so Q_i = Σ_ab v̄_ia v̄_ib T^(a)ᵀT^(b) comes from
+/// 10 precomputed H by H matrices: one product per block of vertices instead of 3P outer products per vertex.
+class VertexSystems {
+ public:
+  /// @param[in] transforms  12P by H (the Rig layout; in Step 2, the flat's points)
+  explicit VertexSystems(const Eigen::MatrixXd& transforms);
+
+  int handles() const { return h_; }
+
+  /// The systems of vertices b..e−1.
+  /// @param[in]  vbar    4 by N homogeneous rest positions
+  /// @param[in]  poses   3P by N deformed positions
+  /// @param[out] q_all   H² by (e−b): column i−b is Q_i, column-major
+  /// @param[out] l_all   H by (e−b): column i−b is ℓ_i
+  void compute(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int b, int e, Eigen::MatrixXd& q_all,
+               Eigen::MatrixXd& l_all) const;
+
+ private:
+  int h_;
+  Eigen::MatrixXd gram_;  // H² by 10: column t is the symmetrised T^(a)ᵀT^(b) of pair t = (a ≤ b)
+  Eigen::MatrixXd wcat_;  // 3P by 4H: [T^(0) T^(1) T^(2) T^(3)]
+  std::array<std::pair<int, int>, 10> pairs_;
+};
+
+/// The transforms minimising Σ_i ω_i |Σ_j c_ji T_j v̄_i − v'_i|²: the normal equations of all 3P rows share one 4H by
+/// 4H matrix, so this is one Cholesky solve with 3P right-hand sides (a tiny ridge keeps a rank-deficient system,
+/// e.g. a handle no vertex uses, solvable).
+/// @param[in] vbar    4 by N homogeneous rest positions
+/// @param[in] poses   3P by N deformed positions
+/// @param[in] coords  H by N coefficients (Step 2's affine coordinates, or the weights transposed)
+/// @param[in] omega   N vertex weights, or empty for all ones
+/// @return 12P by H transforms in the Rig layout
+Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega);
+
+/// Vertices per parallel block in every per-vertex loop (fixed, so results do not depend on the thread count).
+constexpr int kVertexBlock = 256;
+
+}  // namespace hyperskin::detail

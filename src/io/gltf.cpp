@@ -1,0 +1,459 @@
+#include <hyperskin/io/gltf.h>
+#include <hyperskin/types.h>
+#include <tiny_gltf.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <sstream>
+#include <string_view>
+#include <vector>
+
+#include "detail/text_file.h"
+
+namespace hyperskin::io {
+
+namespace {
+
+constexpr double kNegativeWeightTolerance = 1e-6;  // fitted weights may come out a rounding error below 0
+constexpr double kRowSumTolerance = 1e-3;          // rows are renormalised anyway; this only catches wrong input
+constexpr int kMaxHandles = 65536;                 // joint indices are at most UNSIGNED_SHORT
+constexpr int kSlotsPerSet = 4;                    // JOINTS_n / WEIGHTS_n are VEC4
+
+std::string number(double x) {
+  std::ostringstream os;
+  os.precision(3);
+  os << x;
+  return os.str();
+}
+
+bool is_valid_utf8(std::string_view s) {
+  std::size_t k = 0;
+  while (k < s.size()) {
+    const unsigned char c = static_cast<unsigned char>(s[k]);
+    int extra;
+    std::uint32_t code;
+    if (c < 0x80) {
+      ++k;
+      continue;
+    } else if ((c & 0xE0) == 0xC0) {
+      extra = 1, code = c & 0x1F;
+    } else if ((c & 0xF0) == 0xE0) {
+      extra = 2, code = c & 0x0F;
+    } else if ((c & 0xF8) == 0xF0) {
+      extra = 3, code = c & 0x07;
+    } else {
+      return false;
+    }
+    if (k + extra >= s.size()) return false;  // truncated sequence
+    for (int e = 1; e <= extra; ++e) {
+      const unsigned char d = static_cast<unsigned char>(s[k + e]);
+      if ((d & 0xC0) != 0x80) return false;
+      code = (code << 6) | (d & 0x3F);
+    }
+    // Overlong forms, surrogates and code points past U+10FFFF are not UTF-8.
+    static constexpr std::uint32_t kMinimum[4] = {0, 0x80, 0x800, 0x10000};
+    if (code < kMinimum[extra] || code > 0x10FFFF || (code >= 0xD800 && code <= 0xDFFF)) return false;
+    k += extra + 1;
+  }
+  return true;
+}
+
+/// T_{p,j} from a 12P by H transform matrix (the Rig layout), without copying the matrix into a Rig.
+Eigen::Matrix<double, 3, 4> transform_at(const Eigen::MatrixXd& transforms, int p, int j) {
+  Eigen::Matrix<double, 3, 4> t;
+  for (int k = 0; k < 3; ++k)
+    for (int c = 0; c < 4; ++c) t(k, c) = transforms(12 * p + 4 * k + c, j);
+  return t;
+}
+
+/// One vertex's influences, largest weight first: at most kGltfMaxInfluences (joint, weight) pairs, weights in float
+/// summing to 1.
+struct Influences {
+  int count = 0;
+  std::array<int, kGltfMaxInfluences> joint{};
+  std::array<float, kGltfMaxInfluences> weight{};
+};
+
+/// Checks every input of write_gltf and throws the documented errors. prefix starts every message.
+void check_inputs(const std::string& prefix, const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces,
+                  const Eigen::MatrixXd& weights, const Eigen::MatrixXd& transforms, const GltfOptions& options) {
+  if (!(options.frames_per_second > 0) || !std::isfinite(options.frames_per_second))
+    throw Error(ErrorCode::InvalidArgument, prefix + "frames per second must be positive and finite (got " +
+                                                number(options.frames_per_second) + ")");
+  if (!is_valid_utf8(options.name)) throw Error(ErrorCode::InvalidArgument, prefix + "the name is not valid UTF-8");
+
+  const auto invalid = [&](const std::string& what) { throw Error(ErrorCode::InvalidInput, prefix + what); };
+  const Eigen::Index n = rest.rows(), h = weights.cols();
+  if (n < 1 || rest.cols() != 3)
+    invalid("rest positions must be N by 3 with N ≥ 1 (got " + std::to_string(n) + " by " +
+            std::to_string(rest.cols()) + ")");
+  if (!rest.allFinite()) invalid("rest positions are not all finite");
+  if (faces.rows() > 0 && faces.cols() != 3)
+    invalid("faces must be F by 3 (got " + std::to_string(faces.rows()) + " by " + std::to_string(faces.cols()) + ")");
+  if (weights.rows() != n || h < 1)
+    invalid("weights are " + std::to_string(weights.rows()) + " by " + std::to_string(h) + ", expected " +
+            std::to_string(n) + " (vertices) by H ≥ 1");
+  if (h > kMaxHandles)
+    invalid(std::to_string(h) + " handles; glTF joint indices allow at most " + std::to_string(kMaxHandles));
+  if (transforms.cols() != h || transforms.rows() % 12 != 0)
+    invalid("transforms are " + std::to_string(transforms.rows()) + " by " + std::to_string(transforms.cols()) +
+            ", expected 12P by " + std::to_string(h) + " (handles)");
+  if (!weights.allFinite()) invalid("weights are not all finite");
+  if (!transforms.allFinite()) invalid("transforms are not all finite");
+  for (Eigen::Index f = 0; f < faces.rows(); ++f)
+    for (Eigen::Index k = 0; k < 3; ++k)
+      if (faces(f, k) < 0 || faces(f, k) >= n)
+        invalid("face " + std::to_string(f) + " has vertex index " + std::to_string(faces(f, k)) +
+                ", out of range for " + std::to_string(n) + " vertices");
+
+  for (Eigen::Index i = 0; i < n; ++i) {
+    int nonzeros = 0;
+    double sum = 0;
+    for (Eigen::Index j = 0; j < h; ++j) {
+      const double w = weights(i, j);
+      if (w < -kNegativeWeightTolerance)
+        invalid("weight (" + std::to_string(i) + ", " + std::to_string(j) + ") is negative (" + number(w) + ")");
+      if (w > 0) ++nonzeros, sum += w;
+    }
+    if (std::abs(sum - 1) > kRowSumTolerance)
+      invalid("the weights of vertex " + std::to_string(i) + " sum to " + number(sum) + ", not 1");
+    if (nonzeros > kGltfMaxInfluences)
+      invalid("vertex " + std::to_string(i) + " has " + std::to_string(nonzeros) +
+              " non-zero weights; glTF export allows at most " + std::to_string(kGltfMaxInfluences) +
+              " influences per vertex (fit with --max-influences 8 or fewer)");
+  }
+
+  for (int p = 0; p < transforms.rows() / 12; ++p)
+    for (int j = 0; j < h; ++j) {
+      const Eigen::Matrix3d r = transform_at(transforms, p, j).leftCols<3>();
+      const double deviation = (r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+      const double det = r.determinant();
+      if (deviation > kGltfRotationTolerance || det <= 0)
+        invalid("the transform of handle " + std::to_string(j) + " in pose " + std::to_string(p) +
+                " is not a rotation (max |RᵀR − I| = " + number(deviation) + ", det R = " + number(det) +
+                "); glTF animation cannot express shear or scale, fit a rigid rig (--rigid)");
+    }
+}
+
+/// The non-zero weights of every vertex, largest first (ties: lower joint first), renormalised in float so that
+/// they sum to 1 in float arithmetic too (the rounding residual goes to the largest weight).
+std::vector<Influences> vertex_influences(const Eigen::MatrixXd& weights) {
+  const Eigen::Index n = weights.rows(), h = weights.cols();
+  std::vector<Influences> out(static_cast<std::size_t>(n));
+  std::vector<std::pair<double, int>> row;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    row.clear();
+    double sum = 0;
+    for (Eigen::Index j = 0; j < h; ++j)
+      if (weights(i, j) > 0) row.emplace_back(weights(i, j), static_cast<int>(j)), sum += weights(i, j);
+    std::sort(row.begin(), row.end(), [](const auto& a, const auto& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
+    Influences& inf = out[static_cast<std::size_t>(i)];
+    inf.count = static_cast<int>(row.size());
+    double float_sum = 0;
+    for (int k = 0; k < inf.count; ++k) {
+      inf.joint[k] = row[k].second;
+      inf.weight[k] = static_cast<float>(row[k].first / sum);
+      float_sum += inf.weight[k];
+    }
+    inf.weight[0] = static_cast<float>(inf.weight[0] + (1.0 - float_sum));
+  }
+  return out;
+}
+
+/// The model under construction: one buffer (the GLB's binary chunk) that bufferViews are appended to.
+class ModelBuilder {
+ public:
+  ModelBuilder() { model_.buffers.emplace_back(); }
+
+  tinygltf::Model& model() { return model_; }
+
+  /// Appends bytes as a new bufferView starting on a 4-byte boundary (every accessor here has components of at
+  /// most 4 bytes and vertex attribute elements of a multiple of 4 bytes). target: 0 or TINYGLTF_TARGET_*.
+  template <class T>
+  int add_view(const std::vector<T>& data, int target, const std::string& name) {
+    std::vector<unsigned char>& bytes = model_.buffers[0].data;
+    bytes.resize((bytes.size() + 3) / 4 * 4, 0);
+    tinygltf::BufferView view;
+    view.buffer = 0;
+    view.byteOffset = bytes.size();
+    view.byteLength = data.size() * sizeof(T);
+    view.target = target;
+    view.name = name;
+    bytes.resize(bytes.size() + view.byteLength);
+    std::memcpy(bytes.data() + view.byteOffset, data.data(), view.byteLength);
+    model_.bufferViews.push_back(std::move(view));
+    return static_cast<int>(model_.bufferViews.size()) - 1;
+  }
+
+  int add_accessor(int view, std::size_t byte_offset, int component_type, int type, std::size_t count,
+                   std::vector<double> min = {}, std::vector<double> max = {}) {
+    tinygltf::Accessor accessor;
+    accessor.bufferView = view;
+    accessor.byteOffset = byte_offset;
+    accessor.componentType = component_type;
+    accessor.type = type;
+    accessor.count = count;
+    accessor.normalized = false;
+    accessor.minValues = std::move(min);
+    accessor.maxValues = std::move(max);
+    model_.accessors.push_back(std::move(accessor));
+    return static_cast<int>(model_.accessors.size()) - 1;
+  }
+
+ private:
+  tinygltf::Model model_;
+};
+
+/// Unit vertex normals: the sum of the adjacent faces' area-weighted normals; (0, 0, 1) where that sum vanishes.
+std::vector<float> vertex_normals(const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces) {
+  Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(rest.rows(), 3);
+  for (Eigen::Index f = 0; f < faces.rows(); ++f) {
+    const Eigen::RowVector3d a = rest.row(faces(f, 0)), b = rest.row(faces(f, 1)), c = rest.row(faces(f, 2));
+    const Eigen::RowVector3d normal = (b - a).cross(c - a);
+    for (int k = 0; k < 3; ++k) sum.row(faces(f, k)) += normal;
+  }
+  std::vector<float> out;
+  out.reserve(static_cast<std::size_t>(3 * rest.rows()));
+  for (Eigen::Index i = 0; i < rest.rows(); ++i) {
+    const double length = sum.row(i).norm();
+    const Eigen::RowVector3d unit = length > 0 ? Eigen::RowVector3d(sum.row(i) / length) : Eigen::RowVector3d(0, 0, 1);
+    for (int k = 0; k < 3; ++k) out.push_back(static_cast<float>(unit(k)));
+  }
+  return out;
+}
+
+/// Rest positions of the joints: c_j = Σ_i W(i,j) v_i / Σ_i W(i,j) over the positive weights, the centroid of all
+/// vertices for a handle without weight; rounded to float, so that the joint's translation and its inverse bind
+/// matrix (both stored in float) cancel exactly.
+Eigen::MatrixXd joint_centres(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& weights) {
+  const Eigen::MatrixXd w = weights.cwiseMax(0.0);
+  const Eigen::RowVector3d centroid = rest.colwise().mean();
+  Eigen::MatrixXd centres(weights.cols(), 3);
+  for (Eigen::Index j = 0; j < weights.cols(); ++j) {
+    const double mass = w.col(j).sum();
+    centres.row(j) = mass > 0 ? Eigen::RowVector3d(w.col(j).transpose() * rest / mass) : centroid;
+  }
+  return centres.cast<float>().cast<double>();
+}
+
+template <class T>
+std::vector<T> joint_slots(const std::vector<Influences>& influences, int set) {
+  std::vector<T> out;
+  out.reserve(influences.size() * kSlotsPerSet);
+  for (const Influences& inf : influences)
+    for (int k = set * kSlotsPerSet; k < (set + 1) * kSlotsPerSet; ++k)
+      out.push_back(static_cast<T>(k < inf.count ? inf.joint[k] : 0));
+  return out;
+}
+
+std::vector<float> weight_slots(const std::vector<Influences>& influences, int set) {
+  std::vector<float> out;
+  out.reserve(influences.size() * kSlotsPerSet);
+  for (const Influences& inf : influences)
+    for (int k = set * kSlotsPerSet; k < (set + 1) * kSlotsPerSet; ++k)
+      out.push_back(k < inf.count ? inf.weight[k] : 0.0f);
+  return out;
+}
+
+}  // namespace
+
+void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces,
+                const Eigen::MatrixXd& weights, const Eigen::MatrixXd& transforms, const GltfOptions& options) {
+  check_inputs(path + ": cannot export as glTF: ", rest, faces, weights, transforms, options);
+  const int n = static_cast<int>(rest.rows()), h = static_cast<int>(weights.cols());
+  const int num_poses = static_cast<int>(transforms.rows() / 12);
+
+  ModelBuilder builder;
+  tinygltf::Model& model = builder.model();
+  model.asset.version = "2.0";
+  model.asset.generator = "hyperskin";
+
+  // ---- The mesh.
+  tinygltf::Primitive primitive;
+  {
+    std::vector<float> positions;
+    positions.reserve(static_cast<std::size_t>(3 * n));
+    std::vector<double> min(3, INFINITY), max(3, -INFINITY);
+    for (int i = 0; i < n; ++i)
+      for (int k = 0; k < 3; ++k) {
+        const float x = static_cast<float>(rest(i, k));
+        positions.push_back(x);
+        min[k] = std::min<double>(min[k], x), max[k] = std::max<double>(max[k], x);
+      }
+    const int view = builder.add_view(positions, TINYGLTF_TARGET_ARRAY_BUFFER, "positions");
+    primitive.attributes["POSITION"] = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3,
+                                                            n, std::move(min), std::move(max));
+  }
+  if (faces.rows() > 0) {
+    const int view = builder.add_view(vertex_normals(rest, faces), TINYGLTF_TARGET_ARRAY_BUFFER, "normals");
+    primitive.attributes["NORMAL"] =
+        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
+  }
+  const std::vector<Influences> influences = vertex_influences(weights);
+  int most_influences = 0;
+  for (const Influences& inf : influences) most_influences = std::max(most_influences, inf.count);
+  const int num_sets = most_influences > kSlotsPerSet ? 2 : 1;
+  for (int set = 0; set < num_sets; ++set) {
+    const std::string suffix = "_" + std::to_string(set);
+    int joints_view, joint_type;
+    if (h <= 256) {
+      joints_view =
+          builder.add_view(joint_slots<std::uint8_t>(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER, "joints" + suffix);
+      joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+    } else {
+      joints_view = builder.add_view(joint_slots<std::uint16_t>(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER,
+                                     "joints" + suffix);
+      joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+    }
+    primitive.attributes["JOINTS" + suffix] = builder.add_accessor(joints_view, 0, joint_type, TINYGLTF_TYPE_VEC4, n);
+    const int weights_view =
+        builder.add_view(weight_slots(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER, "weights" + suffix);
+    primitive.attributes["WEIGHTS" + suffix] =
+        builder.add_accessor(weights_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC4, n);
+  }
+  if (faces.rows() > 0) {
+    std::vector<std::uint32_t> indices;
+    indices.reserve(static_cast<std::size_t>(3 * faces.rows()));
+    for (Eigen::Index f = 0; f < faces.rows(); ++f)
+      for (int k = 0; k < 3; ++k) indices.push_back(static_cast<std::uint32_t>(faces(f, k)));
+    const int view = builder.add_view(indices, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER, "indices");
+    primitive.indices =
+        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR, indices.size());
+    primitive.mode = TINYGLTF_MODE_TRIANGLES;
+  } else {
+    primitive.mode = TINYGLTF_MODE_POINTS;
+  }
+  tinygltf::Mesh mesh;
+  mesh.name = options.name;
+  mesh.primitives.push_back(std::move(primitive));
+  model.meshes.push_back(std::move(mesh));
+
+  // ---- Nodes: 0 the mesh, 1 the skeleton root, 2 + j joint j. The skinned mesh node is a root without a transform
+  // of its own (glTF ignores it for skinned meshes, and the validator warns about one).
+  const Eigen::MatrixXd centres = joint_centres(rest, weights);
+  constexpr int kMeshNode = 0, kRootNode = 1, kFirstJoint = 2;
+  {
+    tinygltf::Node node;
+    node.name = options.name;
+    node.mesh = 0;
+    node.skin = 0;
+    model.nodes.push_back(std::move(node));
+  }
+  {
+    tinygltf::Node node;
+    node.name = options.name + "_skeleton";
+    for (int j = 0; j < h; ++j) node.children.push_back(kFirstJoint + j);
+    model.nodes.push_back(std::move(node));
+  }
+  for (int j = 0; j < h; ++j) {
+    tinygltf::Node node;
+    node.name = "handle_" + std::to_string(j);
+    node.translation = {centres(j, 0), centres(j, 1), centres(j, 2)};
+    model.nodes.push_back(std::move(node));
+  }
+  tinygltf::Scene scene;
+  scene.name = options.name;
+  scene.nodes = {kMeshNode, kRootNode};
+  model.scenes.push_back(std::move(scene));
+  model.defaultScene = 0;
+
+  // ---- The skin: inverse bind matrices translate(−c_j), column-major.
+  {
+    std::vector<float> matrices;
+    matrices.reserve(static_cast<std::size_t>(16 * h));
+    for (int j = 0; j < h; ++j) {
+      std::array<float, 16> m{};
+      m[0] = m[5] = m[10] = m[15] = 1;
+      for (int k = 0; k < 3; ++k) m[12 + k] = -static_cast<float>(centres(j, k));  // column 3: the translation
+      matrices.insert(matrices.end(), m.begin(), m.end());
+    }
+    const int view = builder.add_view(matrices, 0, "inverse bind matrices");
+    tinygltf::Skin skin;
+    skin.name = options.name;
+    skin.inverseBindMatrices =
+        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_MAT4, static_cast<std::size_t>(h));
+    skin.skeleton = kRootNode;
+    for (int j = 0; j < h; ++j) skin.joints.push_back(kFirstJoint + j);
+    model.skins.push_back(std::move(skin));
+  }
+
+  // ---- The animation: joint j in pose p is T_{p,j} · translate(c_j) = [R | R c_j + t].
+  if (num_poses > 0) {
+    std::vector<float> times(static_cast<std::size_t>(num_poses));
+    for (int p = 0; p < num_poses; ++p) times[p] = static_cast<float>(p / options.frames_per_second);
+    const int times_view = builder.add_view(times, 0, "keyframe times");
+    const int input = builder.add_accessor(times_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_SCALAR,
+                                           times.size(), {times.front()}, {times.back()});
+
+    // Joint-major: joint j's P keyframes are contiguous, one accessor per joint and path.
+    std::vector<float> translations, rotations;
+    translations.reserve(static_cast<std::size_t>(3 * num_poses * h));
+    rotations.reserve(static_cast<std::size_t>(4 * num_poses * h));
+    for (int j = 0; j < h; ++j) {
+      Eigen::Quaterniond previous = Eigen::Quaterniond::Identity();
+      for (int p = 0; p < num_poses; ++p) {
+        const Eigen::Matrix<double, 3, 4> t = transform_at(transforms, p, j);
+        Eigen::Quaterniond q(Eigen::Matrix3d(t.leftCols<3>()));
+        q.normalize();
+        // q and −q are the same rotation; take the one nearer the previous keyframe (the identity before the
+        // first), so that LINEAR (slerp) interpolation turns the short way.
+        if (q.dot(previous) < 0) q.coeffs() = -q.coeffs();
+        previous = q;
+        // The translation from the quaternion's own rotation, so that the stored pair maps c_j exactly as T does.
+        const Eigen::Vector3d translation = q.toRotationMatrix() * centres.row(j).transpose() + t.col(3);
+        for (int k = 0; k < 3; ++k) translations.push_back(static_cast<float>(translation(k)));
+        // Renormalised in float: the validator checks unit length of the stored values.
+        Eigen::Vector4f xyzw = q.coeffs().cast<float>();  // Eigen stores x, y, z, w: glTF's order
+        xyzw.normalize();
+        rotations.insert(rotations.end(), xyzw.data(), xyzw.data() + 4);
+      }
+    }
+    const int translation_view = builder.add_view(translations, 0, "translation keyframes");
+    const int rotation_view = builder.add_view(rotations, 0, "rotation keyframes");
+    tinygltf::Animation animation;
+    animation.name = options.name;
+    for (int j = 0; j < h; ++j) {
+      const std::size_t offset = static_cast<std::size_t>(j) * num_poses;
+      const int translation_output =
+          builder.add_accessor(translation_view, offset * 3 * sizeof(float), TINYGLTF_COMPONENT_TYPE_FLOAT,
+                               TINYGLTF_TYPE_VEC3, static_cast<std::size_t>(num_poses));
+      const int rotation_output =
+          builder.add_accessor(rotation_view, offset * 4 * sizeof(float), TINYGLTF_COMPONENT_TYPE_FLOAT,
+                               TINYGLTF_TYPE_VEC4, static_cast<std::size_t>(num_poses));
+      for (const auto& [output, target_path] :
+           {std::pair{translation_output, "translation"}, std::pair{rotation_output, "rotation"}}) {
+        tinygltf::AnimationSampler sampler;
+        sampler.input = input;
+        sampler.output = output;
+        sampler.interpolation = "LINEAR";
+        animation.samplers.push_back(std::move(sampler));
+        tinygltf::AnimationChannel channel;
+        channel.sampler = static_cast<int>(animation.samplers.size()) - 1;
+        channel.target_node = kFirstJoint + j;
+        channel.target_path = target_path;
+        animation.channels.push_back(std::move(channel));
+      }
+    }
+    model.animations.push_back(std::move(animation));
+  }
+
+  // Serialise to memory (the first buffer, having no URI, becomes the GLB's binary chunk), then write the file
+  // ourselves: tinygltf does not report failed writes.
+  std::ostringstream glb(std::ios::out | std::ios::binary);
+  tinygltf::TinyGLTF writer;
+  if (!writer.WriteGltfSceneToStream(&model, glb, /*prettyPrint=*/false, /*writeBinary=*/true) || !glb)
+    throw Error(ErrorCode::Io, path + ": cannot serialise the glTF model");
+  detail::write_whole_file(path, glb.str());
+}
+
+void write_gltf(const std::string& path, const Animation& animation, const Rig& rig, const GltfOptions& options) {
+  write_gltf(path, rig.rest_or(animation.rest), animation.faces, rig.weights, rig.transforms, options);
+}
+
+}  // namespace hyperskin::io

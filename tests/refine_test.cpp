@@ -1,0 +1,248 @@
+// Tests of the refinement after Step 3 (refine.h): monotone passes, the sparsity limit, rigid transforms, smoothness
+// and re-estimated rest positions, on synthetic animations and, where present, ../shared/data/pcow.
+#include <gtest/gtest.h>
+#include <hyperskin/fit.h>
+#include <hyperskin/io/obj.h>
+#include <hyperskin/metrics.h>
+#include <hyperskin/refine.h>
+#include <hyperskin/skinning.h>
+#include <hyperskin/synthetic.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <filesystem>
+#include <numeric>
+
+using namespace hyperskin;
+
+namespace {
+
+SyntheticAnimation tube(int handles, double affine, double noise, unsigned seed = 3, double weight_cutoff = 0) {
+  SyntheticOptions o;
+  o.weight_cutoff = weight_cutoff;
+  o.handles = handles;
+  o.poses = 10;
+  o.rings = 24;
+  o.segments = 12;
+  o.affine = affine;
+  o.noise = noise;
+  o.seed = seed;
+  return make_synthetic_animation(o);
+}
+
+/// Step 3's rig for the animation (no refinement).
+Rig unrefined_rig(const Animation& a, int handles) {
+  FitOptions o;
+  o.handles = handles;
+  o.refine.max_iterations = 0;
+  return fit(a, o).rig;
+}
+
+double e_rms(const Animation& a, const Rig& rig) {
+  return compare_animations(a.rest, a.poses, skin(rig.rest_or(a.rest), rig)).e_rms;
+}
+
+int max_nonzeros(const Eigen::MatrixXd& w) { return (w.array() > 0).rowwise().count().maxCoeff(); }
+
+void expect_monotone(const std::vector<double>& history) {
+  ASSERT_GE(history.size(), 2u);
+  for (size_t k = 1; k < history.size(); ++k) EXPECT_LE(history[k], history[k - 1]) << "pass " << k;
+}
+
+void expect_valid_weights(const Eigen::MatrixXd& w) {
+  EXPECT_GE(w.minCoeff(), 0.0);
+  EXPECT_LT((w.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-9);
+}
+
+void expect_rigid(const Rig& rig) {
+  for (int p = 0; p < rig.num_poses(); ++p)
+    for (int j = 0; j < rig.num_handles(); ++j) {
+      const Eigen::Matrix3d r = rig.transform(p, j).leftCols<3>();
+      EXPECT_LT((r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff(), 1e-9) << p << " " << j;
+      EXPECT_NEAR(r.determinant(), 1.0, 1e-9);
+    }
+}
+
+}  // namespace
+
+TEST(Refine, NearestRotationIsAProperRotation) {
+  Eigen::Matrix3d m;
+  m << 1.2, 0.3, -0.1, 0.2, 0.9, 0.4, -0.3, 0.1, 1.1;
+  const Eigen::Matrix3d r = nearest_rotation(m);
+  EXPECT_LT((r.transpose() * r - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+  EXPECT_NEAR(r.determinant(), 1.0, 1e-12);
+  // A reflection's nearest rotation still has det +1.
+  const Eigen::Matrix3d flip = Eigen::Vector3d(1, 1, -1).asDiagonal();
+  EXPECT_NEAR(nearest_rotation(flip).determinant(), 1.0, 1e-12);
+  // A rotation is its own nearest rotation.
+  const Eigen::Matrix3d q = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  EXPECT_LT((nearest_rotation(q) - q).norm(), 1e-12);
+}
+
+TEST(Refine, DensePassesNeverRaiseTheErrorAndStartFromStepThree) {
+  const SyntheticAnimation s = tube(5, 0.1, 2e-3);
+  const Rig start = unrefined_rig(s.animation, 5);
+  RefineOptions o;
+  o.relative_tolerance = 0;
+  o.max_iterations = 8;
+  const RefineResult r = refine_rig(s.animation, start, o);
+  expect_monotone(r.history);
+  expect_valid_weights(r.rig.weights);
+  EXPECT_LE(e_rms(s.animation, r.rig), e_rms(s.animation, start));
+}
+
+TEST(Refine, MaxInfluencesIsRespectedExactlyAndPassesAreMonotone) {
+  const SyntheticAnimation s = tube(6, 0.1, 1e-3);
+  const Rig start = unrefined_rig(s.animation, 6);
+  for (int K : {1, 2, 3}) {
+    RefineOptions o;
+    o.max_influences = K;
+    o.relative_tolerance = 0;
+    o.max_iterations = 6;
+    const RefineResult r = refine_rig(s.animation, start, o);
+    EXPECT_LE(max_nonzeros(r.rig.weights), K) << "K = " << K;
+    expect_valid_weights(r.rig.weights);
+    expect_monotone(r.history);
+  }
+}
+
+TEST(Refine, SparseWeightsAreBetterThanTheTruncatedDenseOnes) {
+  // The support choice must beat "keep the K largest weights of the dense solution, renormalise".
+  const SyntheticAnimation s = tube(6, 0.1, 1e-3);
+  const Rig start = unrefined_rig(s.animation, 6);
+  const int K = 2;
+  Rig truncated = start;
+  for (int i = 0; i < truncated.weights.rows(); ++i) {
+    Eigen::RowVectorXd row = truncated.weights.row(i);
+    std::vector<int> idx(row.size());
+    std::iota(idx.begin(), idx.end(), 0);
+    std::sort(idx.begin(), idx.end(), [&](int a, int b) { return row(a) > row(b); });
+    Eigen::RowVectorXd kept = Eigen::RowVectorXd::Zero(row.size());
+    for (int k = 0; k < K; ++k) kept(idx[k]) = row(idx[k]);
+    truncated.weights.row(i) = kept / kept.sum();
+  }
+  Eigen::MatrixXd w = start.weights;
+  solve_weights(s.animation.rest, s.animation.poses, start.transforms, K, w);
+  Rig chosen = start;
+  chosen.weights = w;
+  EXPECT_LE(max_nonzeros(w), K);
+  EXPECT_LT(e_rms(s.animation, chosen), e_rms(s.animation, truncated));
+}
+
+TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
+  const SyntheticAnimation s = tube(4, 0.1, 1e-3);
+  const Rig start = unrefined_rig(s.animation, 4);
+  RefineOptions o;
+  o.rigid = true;
+  o.max_influences = 2;
+  o.relative_tolerance = 0;
+  o.max_iterations = 10;
+  const RefineResult r = refine_rig(s.animation, start, o);
+  expect_rigid(r.rig);
+  expect_monotone(r.history);
+  EXPECT_LE(max_nonzeros(r.rig.weights), 2);
+}
+
+TEST(Refine, SyntheticRigidSparseRigIsRecovered) {
+  // An exact rigid LBS animation with sparse weights (no shear, no noise): fit --rigid --max-influences K
+  // reproduces it.
+  const SyntheticAnimation s = tube(4, 0.0, 0.0, 3, 0.1);
+  const int K = max_nonzeros(s.truth.weights);
+  ASSERT_EQ(K, 2);
+  FitOptions o;
+  o.handles = 4;
+  o.refine.rigid = true;
+  o.refine.max_influences = K;
+  o.refine.max_iterations = 200;
+  o.refine.relative_tolerance = 1e-6;
+  const FitResult r = fit(s.animation, o);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+  expect_rigid(r.rig);
+  EXPECT_LE(max_nonzeros(r.rig.weights), K);
+  expect_valid_weights(r.rig.weights);
+}
+
+TEST(Refine, FitReportsRigidTransformsInTheInputUnits) {
+  // The fit works in normalised coordinates; mapping back must keep the rotations orthonormal.
+  SyntheticAnimation s = tube(3, 0.0, 1e-3);
+  s.animation.rest = (s.animation.rest.array() * 250.0 + 1e4).matrix();
+  s.animation.poses = (s.animation.poses.array() * 250.0 + 1e4).matrix();
+  FitOptions o;
+  o.handles = 3;
+  o.refine.rigid = true;
+  const FitResult r = fit(s.animation, o);
+  expect_rigid(r.rig);
+  EXPECT_LT(r.metrics.e_rms, 50.0);
+}
+
+TEST(Refine, SmoothnessMakesNeighbouringWeightsCloser) {
+  const SyntheticAnimation s = tube(5, 0.1, 5e-3);
+  const Rig start = unrefined_rig(s.animation, 5);
+  auto roughness = [&](const Eigen::MatrixXd& w) {  // Σ over face edges of |w_a − w_b|²
+    double sum = 0;
+    for (int f = 0; f < s.animation.faces.rows(); ++f)
+      for (int c = 0; c < 3; ++c)
+        sum += (w.row(s.animation.faces(f, c)) - w.row(s.animation.faces(f, (c + 1) % 3))).squaredNorm();
+    return sum;
+  };
+  RefineOptions o;
+  o.max_influences = 3;
+  o.max_iterations = 10;
+  const RefineResult plain = refine_rig(s.animation, start, o);
+  o.smoothness = 1000.0;
+  const RefineResult smooth = refine_rig(s.animation, start, o);
+  expect_monotone(smooth.history);
+  EXPECT_LT(roughness(smooth.rig.weights), 0.8 * roughness(plain.rig.weights));
+  EXPECT_LE(max_nonzeros(smooth.rig.weights), 3);
+  expect_valid_weights(smooth.rig.weights);
+}
+
+TEST(Refine, SolvingTheRestPoseHelpsWhenTheGivenOneIsOff) {
+  // The animation is made from one rest pose, but the fit is given a distorted one.
+  SyntheticAnimation s = tube(4, 0.1, 0.0);
+  Animation distorted = s.animation;
+  for (int i = 0; i < distorted.rest.rows(); ++i) distorted.rest(i, 1) += 0.02 * std::sin(7.0 * distorted.rest(i, 0));
+  FitOptions o;
+  o.handles = 4;
+  const FitResult plain = fit(distorted, o);
+  o.refine.solve_rest = true;
+  const FitResult solved = fit(distorted, o);
+  ASSERT_EQ(solved.rig.rest.rows(), distorted.rest.rows());
+  EXPECT_LT(solved.metrics.e_rms, plain.metrics.e_rms);
+  // Errors are still measured against the input poses with the given rest pose's diagonal.
+  EXPECT_DOUBLE_EQ(solved.metrics.diagonal, plain.metrics.diagonal);
+  EXPECT_NEAR(solved.metrics.e_rms, e_rms(distorted, solved.rig), 1e-9);
+}
+
+TEST(Refine, RejectsOptionsOutOfRange) {
+  const SyntheticAnimation s = tube(3, 0.1, 0.0);
+  const Rig start = s.truth;
+  RefineOptions o;
+  o.max_influences = 4;  // more than H = 3
+  EXPECT_THROW(refine_rig(s.animation, start, o), Error);
+  o = {};
+  o.smoothness = -1;
+  EXPECT_THROW(refine_rig(s.animation, start, o), Error);
+  o = {};
+  o.max_iterations = 0;
+  o.rigid = true;
+  EXPECT_THROW(refine_rig(s.animation, start, o), Error);
+  Rig wrong = start;
+  wrong.weights.conservativeResize(wrong.weights.rows() - 1, Eigen::NoChange);
+  EXPECT_THROW(refine_rig(s.animation, wrong, {}), Error);
+}
+
+TEST(Refine, RealDataPassesAreMonotoneAndMeetTheRigidTarget) {
+  const std::string dir = std::string(HYPERSKIN_DATA_DIR) + "/pcow";
+  if (!std::filesystem::exists(dir + "/rest.obj")) GTEST_SKIP() << dir << " not found";
+  const Animation a = io::read_animation(dir + "/rest.obj", {dir + "/poses"});
+  FitOptions o;
+  o.handles = 18;
+  o.refine.rigid = true;
+  o.refine.max_influences = 4;
+  const FitResult r = fit(a, o);
+  expect_monotone(r.refine_history);
+  expect_rigid(r.rig);
+  EXPECT_LE(max_nonzeros(r.rig.weights), 4);
+  EXPECT_LE(r.metrics.e_rms, 6.0);  // the target for pcow H=18 --rigid --max-influences 4
+}
