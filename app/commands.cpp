@@ -51,6 +51,8 @@ int exit_code_of(ErrorCode code) {
 template <class Body>
 int guarded(Body&& body) {
   std::signal(SIGINT, on_sigint);
+  // A file-size limit (ulimit -f) must fail the write with an error we report, not kill the process.
+  std::signal(SIGXFSZ, SIG_IGN);
   try {
     return body();
   } catch (const Interrupted&) {
@@ -113,6 +115,14 @@ class StagedDirectory {
   StagedDirectory& operator=(const StagedDirectory&) = delete;
 
   std::string file(const std::string& name) const { return (staging_ / name).string(); }
+
+  /// A message about a file in the staging directory, with the path the user asked for instead.
+  std::string as_target(std::string message) const {
+    const std::string staged = staging_.string(), target = target_.string();
+    for (size_t at = message.find(staged); at != std::string::npos; at = message.find(staged, at + target.size()))
+      message.replace(at, staged.size(), target);
+    return message;
+  }
 
   void commit() {
     std::error_code ec;
@@ -254,15 +264,15 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       if (effective > limit)
         throw Error(ErrorCode::InvalidArgument,
                     "--gltf takes at most " + std::to_string(limit) + " influences per vertex (JOINTS_0 and " +
-                        "JOINTS_1); add --max-influences 4 (what most engines use) or up to " +
-                        std::to_string(limit));
+                        "JOINTS_1); add --max-influences 4 (what most engines use) or up to " + std::to_string(limit));
     }
     StagedDirectory out(args.out, args.force, inputs);  // fails now, not after the fit, if --out is unusable
     std::unique_ptr<StagedFile> glb;
     if (!args.gltf.empty()) glb = std::make_unique<StagedFile>("--gltf", args.gltf, args.force, inputs);
 
     auto t = std::chrono::steady_clock::now();
-    const Animation animation = io::read_animation(args.rest, args.poses);
+    std::vector<std::string> read_warnings;
+    const Animation animation = io::read_animation(args.rest, args.poses, &read_warnings);
     const double seconds_read = seconds_since(t);
     const int n = animation.num_vertices(), P = animation.num_poses();
     if (!common.quiet)
@@ -278,95 +288,100 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       result.warnings.push_back("--time-limit " + std::to_string(args.time_limit) +
                                 " s reached: wrote the best rig found so far (E_RMS " +
                                 std::to_string(result.metrics.e_rms) + ")");
+    result.warnings.insert(result.warnings.begin(), read_warnings.begin(), read_warnings.end());
     for (const auto& w : result.warnings) std::fprintf(stderr, "hyperskin: warning: %s\n", w.c_str());
     const Rig& rig = result.rig;
 
     t = std::chrono::steady_clock::now();
-    const int H = rig.num_handles();
-    io::write_npy(out.file("weights.npy"), {n, H}, Eigen::MatrixXd(rig.weights.transpose()).data());  // row-major
-    io::write_npy(out.file("transforms.npy"), {P, H, 3, 4}, transforms_pj34(rig).data());
-    if (rig.rest.size() > 0)
-      io::write_npy(out.file("rest.npy"), {n, 3}, Eigen::MatrixXd(rig.rest.transpose()).data());  // row-major
-    if (glb) io::write_gltf(glb->path(), animation, rig);
-    io::write_skin_txt(out.file("skin.txt"), rig,
-                       {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
-                        "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
-                        "E_RMS: " + std::to_string(result.metrics.e_rms)});
-    if (args.write_poses) {
-      const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
-      fs::create_directory(out.file("poses"));
-      for (int p = 0; p < P; ++p)
-        io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
-                      animation.faces);
-    }
-    const double seconds_write = seconds_since(t);
+    try {
+      const int H = rig.num_handles();
+      io::write_npy(out.file("weights.npy"), {n, H}, Eigen::MatrixXd(rig.weights.transpose()).data());  // row-major
+      io::write_npy(out.file("transforms.npy"), {P, H, 3, 4}, transforms_pj34(rig).data());
+      if (rig.rest.size() > 0)
+        io::write_npy(out.file("rest.npy"), {n, 3}, Eigen::MatrixXd(rig.rest.transpose()).data());  // row-major
+      if (glb) io::write_gltf(glb->path(), animation, rig);
+      io::write_skin_txt(out.file("skin.txt"), rig,
+                         {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
+                          "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
+                          "E_RMS: " + std::to_string(result.metrics.e_rms)});
+      if (args.write_poses) {
+        const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
+        fs::create_directory(out.file("poses"));
+        for (int p = 0; p < P; ++p)
+          io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
+                        animation.faces);
+      }
+      const double seconds_write = seconds_since(t);
 
-    const FitOptions& o = options;
-    json report = {{"hyperskin_version", HYPERSKIN_VERSION},
-                   {"inputs",
-                    {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
-                     {"poses", args.poses},
-                     {"vertices", n},
-                     {"faces", animation.faces.rows()},
-                     {"pose_count", P},
-                     {"first_pose", animation.pose_names.front()},
-                     {"last_pose", animation.pose_names.back()}}},
-                   {"parameters",
-                    {{"handles", o.handles},
-                     {"time_limit", args.time_limit},
-                     {"threads", omp_get_max_threads()},
-                     {"vertex_transforms",
-                      {{"normal_weight", o.vertex_transforms.normal_weight},
-                       {"isolated_neighbors", o.vertex_transforms.isolated_neighbors}}},
+      const FitOptions& o = options;
+      json report = {{"hyperskin_version", HYPERSKIN_VERSION},
+                     {"inputs",
+                      {{"rest", args.rest.empty() ? "(first pose)" : args.rest},
+                       {"poses", args.poses},
+                       {"vertices", n},
+                       {"faces", animation.faces.rows()},
+                       {"pose_count", P},
+                       {"first_pose", animation.pose_names.front()},
+                       {"last_pose", animation.pose_names.back()}}},
+                     {"parameters",
+                      {{"handles", o.handles},
+                       {"time_limit", args.time_limit},
+                       {"threads", omp_get_max_threads()},
+                       {"vertex_transforms",
+                        {{"normal_weight", o.vertex_transforms.normal_weight},
+                         {"isolated_neighbors", o.vertex_transforms.isolated_neighbors}}},
+                       {"closest_flat",
+                        {{"start_fraction", o.closest_flat.start_fraction},
+                         {"start_trial_iterations", o.closest_flat.start_trial_iterations},
+                         {"max_iterations", o.closest_flat.max_iterations},
+                         {"relative_tolerance", o.closest_flat.relative_tolerance},
+                         {"tolerance_window", o.closest_flat.tolerance_window},
+                         {"weight_by_min_singular", o.closest_flat.weight_by_min_singular},
+                         {"unweighted_finish", o.closest_flat.unweighted_finish},
+                         {"normalize_columns", o.closest_flat.normalize_columns},
+                         {"extrapolate", o.closest_flat.extrapolate}}},
+                       {"simplex",
+                        {{"max_sweeps", o.simplex.max_sweeps},
+                         {"relative_tolerance", o.simplex.relative_tolerance},
+                         {"working_set", o.simplex.working_set},
+                         {"joint_steps", o.simplex.joint_steps},
+                         {"joint_max_handles", o.simplex.joint_max_handles}}},
+                       {"refine",
+                        {{"max_iterations", o.refine.max_iterations},
+                         {"relative_tolerance", o.refine.relative_tolerance},
+                         {"max_influences", o.refine.max_influences},
+                         {"rigid", o.refine.rigid},
+                         {"smoothness", o.refine.smoothness},
+                         {"solve_rest", o.refine.solve_rest}}}}},
+                     {"seconds",
+                      {{"read", seconds_read},
+                       {"vertex_transforms", result.seconds_vertex_transforms},
+                       {"closest_flat", result.seconds_closest_flat},
+                       {"simplex", result.seconds_simplex},
+                       {"refine", result.seconds_refine},
+                       {"write", seconds_write},
+                       {"total", seconds_since(started)}}},
                      {"closest_flat",
-                      {{"start_fraction", o.closest_flat.start_fraction},
-                       {"start_trial_iterations", o.closest_flat.start_trial_iterations},
-                       {"max_iterations", o.closest_flat.max_iterations},
-                       {"relative_tolerance", o.closest_flat.relative_tolerance},
-                       {"tolerance_window", o.closest_flat.tolerance_window},
-                       {"weight_by_min_singular", o.closest_flat.weight_by_min_singular},
-                       {"unweighted_finish", o.closest_flat.unweighted_finish},
-                       {"normalize_columns", o.closest_flat.normalize_columns},
-                       {"extrapolate", o.closest_flat.extrapolate}}},
-                     {"simplex",
-                      {{"max_sweeps", o.simplex.max_sweeps},
-                       {"relative_tolerance", o.simplex.relative_tolerance},
-                       {"working_set", o.simplex.working_set},
-                       {"joint_steps", o.simplex.joint_steps},
-                       {"joint_max_handles", o.simplex.joint_max_handles}}},
+                      {{"iterations", result.flat_iterations},
+                       {"start_fraction_used", result.start_fraction},
+                       {"e_rms", result.flat_e_rms},
+                       {"e_rms_history", result.flat_history}}},
+                     {"simplex", {{"sweeps", result.simplex_sweeps}}},
                      {"refine",
-                      {{"max_iterations", o.refine.max_iterations},
-                       {"relative_tolerance", o.refine.relative_tolerance},
+                      {{"iterations", result.refine_iterations},
+                       {"e_rms_before", result.unrefined_metrics.e_rms},
+                       {"e_rms_after", result.metrics.e_rms},
                        {"max_influences", o.refine.max_influences},
                        {"rigid", o.refine.rigid},
-                       {"smoothness", o.refine.smoothness},
-                       {"solve_rest", o.refine.solve_rest}}}}},
-                   {"seconds",
-                    {{"read", seconds_read},
-                     {"vertex_transforms", result.seconds_vertex_transforms},
-                     {"closest_flat", result.seconds_closest_flat},
-                     {"simplex", result.seconds_simplex},
-                     {"refine", result.seconds_refine},
-                     {"write", seconds_write},
-                     {"total", seconds_since(started)}}},
-                   {"closest_flat",
-                    {{"iterations", result.flat_iterations},
-                     {"start_fraction_used", result.start_fraction},
-                     {"e_rms", result.flat_e_rms},
-                     {"e_rms_history", result.flat_history}}},
-                   {"simplex", {{"sweeps", result.simplex_sweeps}}},
-                   {"refine",
-                    {{"iterations", result.refine_iterations},
-                     {"e_rms_before", result.unrefined_metrics.e_rms},
-                     {"e_rms_after", result.metrics.e_rms},
-                     {"max_influences", o.refine.max_influences},
-                     {"rigid", o.refine.rigid},
-                     {"solved_rest", rig.rest.size() > 0},
-                     {"objective_history", result.refine_history}}},
-                   {"stopped_early", result.stopped_early},
-                   {"warnings", result.warnings},
-                   {"metrics", metrics_json(result.metrics, rig, n, P)}};
-    write_text(out.file("report.json"), report.dump(2) + "\n");
+                       {"solved_rest", rig.rest.size() > 0},
+                       {"objective_history", result.refine_history}}},
+                     {"stopped_early", result.stopped_early},
+                     {"warnings", result.warnings},
+                     {"metrics", metrics_json(result.metrics, rig, n, P)}};
+      write_text(out.file("report.json"), report.dump(2) + "\n");
+    } catch (const Error& e) {  // name the files as the user will know them, not by their staging path
+      throw Error(e.code(), out.as_target(e.what()));
+    }
     out.commit();
     if (glb) glb->commit();
     if (!common.quiet)

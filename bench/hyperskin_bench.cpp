@@ -26,7 +26,8 @@ namespace {
 struct Workload {
   std::string name;
   int handles;
-  std::function<hyperskin::Animation()> load;  // timed: reading is part of the end-to-end time
+  std::function<hyperskin::Animation()> load;                  // timed: reading is part of the end-to-end time
+  std::function<void(hyperskin::RefineOptions&)> refine = {};  // the rig's options (default: dense affine)
 };
 
 double median(std::vector<double> v) {
@@ -58,17 +59,25 @@ int main(int argc, char** argv) {
 
   const std::string data = HYPERSKIN_DATA_DIR;
   std::vector<Workload> workloads;
-  auto dataset = [&](const std::string& name, int handles) {
+  auto dataset = [&](const std::string& name, int handles, const std::string& variant = "",
+                     std::function<void(hyperskin::RefineOptions&)> refine = {}) {
     const std::string dir = data + "/" + name;
     if (!std::filesystem::exists(dir + "/rest.obj")) return;
-    workloads.push_back({name + " H=" + std::to_string(handles), handles,
-                         [dir] { return hyperskin::io::read_animation(dir + "/rest.obj", {dir + "/poses"}); }});
+    workloads.push_back({name + " H=" + std::to_string(handles) + variant, handles,
+                         [dir] { return hyperskin::io::read_animation(dir + "/rest.obj", {dir + "/poses"}); }, refine});
+  };
+  auto rigid4 = [](hyperskin::RefineOptions& r) {
+    r.rigid = true;
+    r.max_influences = 4;
   };
   dataset("cylinder", 4);
   dataset("horse-gallop", 10);
   dataset("horse-gallop", 30);
   dataset("cat-poses", 25);
   dataset("pcow", 18);
+  dataset("horse-gallop", 30, " --solve-rest", [](hyperskin::RefineOptions& r) { r.solve_rest = true; });
+  dataset("horse-gallop", 30, " --rigid -K 4", rigid4);
+  dataset("pcow", 18, " --rigid -K 4", rigid4);
   auto tube = [&](const std::string& name, int rings, int segments, int poses, int handles) {
     workloads.push_back({name, handles, [=] {
                            hyperskin::SyntheticOptions o;
@@ -87,11 +96,11 @@ int main(int argc, char** argv) {
   }
 
   std::printf(
-      "| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | total s | flat iters | peak RSS MiB | "
-      "E_RMS |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+      "| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | refine s | total s | flat iters | "
+      "peak RSS MiB | E_RMS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const Workload& w : workloads) {
     if (!only.empty() && w.name.find(only) == std::string::npos) continue;
-    std::vector<double> read, s1, s2, s3, total;
+    std::vector<double> read, s1, s2, s3, s4, total;
     hyperskin::FitResult last;
     int n = 0, P = 0;
     for (int r = 0; r < repeat; ++r) {
@@ -100,18 +109,20 @@ int main(int argc, char** argv) {
       const double t_read = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       hyperskin::FitOptions o;
       o.handles = w.handles;
+      if (w.refine) w.refine(o.refine);
       last = hyperskin::fit(a, o);
       total.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       read.push_back(t_read);
       s1.push_back(last.seconds_vertex_transforms);
       s2.push_back(last.seconds_closest_flat);
       s3.push_back(last.seconds_simplex);
+      s4.push_back(last.seconds_refine);
       n = a.num_vertices();
       P = a.num_poses();
     }
-    std::printf("| %s | %d | %d | %d | %.2f | %.2f | %.2f | %.2f | %.2f | %d | %.0f | %.4g |\n", w.name.c_str(), n, P,
-                w.handles, median(read), median(s1), median(s2), median(s3), median(total), last.flat_iterations,
-                peak_rss_mib(), last.metrics.e_rms);
+    std::printf("| %s | %d | %d | %d | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %d | %.0f | %.4g |\n", w.name.c_str(),
+                n, P, w.handles, median(read), median(s1), median(s2), median(s3), median(s4), median(total),
+                last.flat_iterations, peak_rss_mib(), last.metrics.e_rms);
     std::fflush(stdout);
   }
   std::printf("\n%d thread(s), median of %d run(s); peak RSS is the process's high-water mark so far.\n",

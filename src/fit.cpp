@@ -99,8 +99,8 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     result.seconds_refine = seconds_since(t);
     result.refine_iterations = refined.iterations;
     for (double h : refined.history) result.refine_history.push_back(e_rms(h));
-    const double refined_e_rms = compare_animations(unit.rest, unit.poses, skin(refined.rig.rest_or(unit.rest),
-                                                                                 refined.rig)).e_rms;
+    const double refined_e_rms =
+        compare_animations(unit.rest, unit.poses, skin(refined.rig.rest_or(unit.rest), refined.rig)).e_rms;
     // The plain refinement cannot make the error worse; guard against rounding all the same.
     const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
     if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) result.rig = std::move(refined.rig);

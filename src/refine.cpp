@@ -114,8 +114,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
 /// The best weights for one vertex with at most `max_influences` non-zeros (0 = any), never worse than `w`.
 /// Candidates with K set: the current support, the K largest of the unconstrained solution, and a greedy forward
 /// selection (add the handle that lowers the objective most, K times) among its 2K largest.
-void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences,
-                          std::vector<int>& all, Eigen::VectorXd& w) {
+void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences, std::vector<int>& all,
+                          Eigen::VectorXd& w) {
   const int H = static_cast<int>(w.size());
   auto support = [](const Eigen::VectorXd& x) {
     std::vector<int> s;
@@ -562,12 +562,10 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   if (start.weights.rows() != n || start.transforms.rows() != 12 * P || start.transforms.cols() != H ||
       (start.rest.size() > 0 && (start.rest.rows() != n || start.rest.cols() != 3)))
     throw Error(ErrorCode::InvalidArgument, "refine_rig: the rig does not match the animation's size");
-  if (options.max_iterations < 0)
-    throw Error(ErrorCode::InvalidArgument, "the refinement iterations must be ≥ 0");
+  if (options.max_iterations < 0) throw Error(ErrorCode::InvalidArgument, "the refinement iterations must be ≥ 0");
   if (options.max_influences < 0 || options.max_influences > H)
     throw Error(ErrorCode::InvalidArgument, "--max-influences must be between 1 and the number of handles (" +
-                                                std::to_string(H) + "), got " +
-                                                std::to_string(options.max_influences));
+                                                std::to_string(H) + "), got " + std::to_string(options.max_influences));
   if (!(options.smoothness >= 0) || !std::isfinite(options.smoothness))
     throw Error(ErrorCode::InvalidArgument, "--smooth must be a finite number ≥ 0");
   if (!(options.relative_tolerance >= 0 && options.relative_tolerance < 1))

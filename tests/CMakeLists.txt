@@ -21,5 +21,7 @@ endforeach()
 find_program(HYPERSKIN_NODE node)
 hyperskin_test(gltf_test)
 target_link_libraries(gltf_test PRIVATE TinyGLTF::TinyGLTF)
-target_compile_definitions(gltf_test PRIVATE HYPERSKIN_NODE="${HYPERSKIN_NODE}"
-  HYPERSKIN_GLTF_VALIDATOR="${CMAKE_SOURCE_DIR}/tools/gltf-validate/validate.mjs")
+foreach(t gltf_test cli_test)
+  target_compile_definitions(${t} PRIVATE HYPERSKIN_NODE="${HYPERSKIN_NODE}"
+    HYPERSKIN_GLTF_VALIDATOR="${CMAKE_SOURCE_DIR}/tools/gltf-validate/validate.mjs")
+endforeach()

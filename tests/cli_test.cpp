@@ -2,12 +2,15 @@
 #include <gtest/gtest.h>
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <thread>
 
 namespace fs = std::filesystem;
 
@@ -164,6 +167,113 @@ TEST_F(Cli, HelpDocumentsEveryFitOption) {
   s << f.rdbuf();
   for (const char* opt :
        {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol", "--simplex-max-sweeps",
-        "--normal-weight", "--start-fraction", "--time-limit", "--threads", "--quiet"})
+        "--normal-weight", "--start-fraction", "--time-limit", "--threads", "--quiet", "--refine-iters", "--no-refine",
+        "--max-influences", "--rigid", "--smooth", "--solve-rest", "--gltf"})
     EXPECT_NE(s.str().find(opt), std::string::npos) << opt;
+}
+
+TEST_F(Cli, RigidSparseFitWritesAGltfThatTheValidatorAccepts) {
+  const fs::path out = dir_ / "rig", glb = dir_ / "rig.glb";
+  const RunResult r = run(fit_args(out) + " --rigid --max-influences 2 --solve-rest --gltf " + q(glb));
+  ASSERT_EQ(r.code, 0) << r.err;
+  ASSERT_TRUE(fs::exists(glb));
+  EXPECT_TRUE(fs::exists(out / "rest.npy"));
+  const auto w = hyperskin::io::read_npy((out / "weights.npy").string());
+  for (size_t i = 0; i < w.data.size(); i += 3)
+    EXPECT_LE((w.data[i] > 0) + (w.data[i + 1] > 0) + (w.data[i + 2] > 0), 2);
+  std::ifstream f(out / "report.json");
+  std::stringstream s;
+  s << f.rdbuf();
+  EXPECT_NE(s.str().find("\"e_rms_before\""), std::string::npos);
+  EXPECT_NE(s.str().find("\"rigid\": true"), std::string::npos);
+  // eval picks up the rig's own rest positions (rest.npy).
+  EXPECT_EQ(run("eval --rest " + q(dir_ / "anim/rest.obj") + " --rig " + q(out) + " " + q(dir_ / "anim/poses")).code,
+            0);
+  const std::string node = HYPERSKIN_NODE, validator = HYPERSKIN_GLTF_VALIDATOR;
+  if (node.empty() || !fs::exists(fs::path(validator).parent_path() / "node_modules"))
+    GTEST_SKIP() << "node or the glTF validator is not installed (scripts/install-deps.sh installs them)";
+  EXPECT_EQ(std::system((node + " " + q(validator) + " " + q(glb) + " > " + q(dir_ / "v.txt")).c_str()), 0);
+}
+
+TEST_F(Cli, GltfWithoutRigidIsAUsageErrorAndWritesNothing) {
+  const fs::path out = dir_ / "rig", glb = dir_ / "rig.glb";
+  RunResult r = run(fit_args(out) + " --gltf " + q(glb));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--gltf needs --rigid"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(fs::exists(glb));
+}
+
+TEST_F(Cli, RefinementOptionsOutOfRangeAreUsageErrors) {
+  const fs::path out = dir_ / "rig";
+  RunResult r = run(fit_args(out) + " --max-influences 4");  // H = 3
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--max-influences 4 is more than --handles 3"), std::string::npos) << r.err;
+  r = run(fit_args(out) + " --rigid --no-refine");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("drop --no-refine"), std::string::npos) << r.err;
+  r = run(fit_args(out) + " --smooth -1");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_FALSE(fs::exists(out));
+}
+
+/// True if `dir` holds an entry whose name starts with '.' (a staging directory or file left behind).
+bool has_hidden_entries(const fs::path& dir) {
+  for (auto& e : fs::directory_iterator(dir))
+    if (e.path().filename().string()[0] == '.') return true;
+  return false;
+}
+
+TEST_F(Cli, PoseFacesThatDifferFromTheRestPoseGiveAWarning) {
+  const auto pose = hyperskin::io::read_obj((dir_ / "anim/poses/0002.obj").string());
+  Eigen::MatrixXi faces = pose.faces;
+  std::swap(faces(0, 1), faces(0, 2));
+  hyperskin::io::write_obj((dir_ / "anim/poses/0002.obj").string(), pose.vertices, faces);
+  const RunResult r = run(fit_args(dir_ / "rig"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("0002.obj: faces differ from the rest pose"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, TheRestPosePassedAgainAmongThePosesGivesAWarning) {
+  const RunResult r = run(fit_args(dir_ / "rig") + " " + q(dir_ / "anim/rest.obj"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("was the rest pose passed again among the poses?"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, AFullDiskIsAnIoErrorAndLeavesNoOutput) {
+  // A file-size limit makes every large write fail as on a full disk (EFBIG instead of ENOSPC).
+  const fs::path out = dir_ / "rig";
+  const fs::path err = dir_ / "stderr.txt";
+  const int status = std::system(
+      ("bash -c \"ulimit -f 16; " + std::string(HYPERSKIN_CLI) + " " + fit_args(out) + "\" 2> " + q(err)).c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 4);
+  std::ifstream f(err);
+  std::stringstream s;
+  s << f.rdbuf();
+  EXPECT_NE(s.str().find("rig/weights.npy: write error"), std::string::npos) << s.str();
+  EXPECT_EQ(s.str().find(".partial"), std::string::npos) << s.str();
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(has_hidden_entries(dir_));
+}
+
+TEST_F(Cli, CtrlCStopsTheFitAndLeavesNoOutput) {
+  ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 8 --poses 40 --rings 200").code, 0);
+  const fs::path out = dir_ / "rig";
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    const std::string rest = (dir_ / "big/rest.obj").string(), poses = (dir_ / "big/poses").string();
+    execl(HYPERSKIN_CLI, HYPERSKIN_CLI, "fit", "-q", "--rest", rest.c_str(), "-H", "8", "--flat-tol", "0",
+          "--flat-max-iters", "100000", "-o", out.c_str(), poses.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  kill(child, SIGINT);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 130);
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(has_hidden_entries(dir_));
 }

@@ -7,6 +7,7 @@
 #include <hyperskin/synthetic.h>
 #include <omp.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <filesystem>
 #include <numeric>
@@ -198,5 +199,89 @@ TEST_F(DegenerateFit, OneHandle) {
 TEST_F(DegenerateFit, MoreHandlesThanThePosesDetermine) {
   const FitResult r = run(tube(2).animation, 10);  // 3P + 1 = 7
   EXPECT_FALSE(r.warnings.empty());
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+}
+
+TEST_F(DegenerateFit, RigidBodyAnimationNeedsOneHandle) {
+  // Every pose is one rotation + translation of the rest pose: one handle reproduces it exactly.
+  Animation a = tube(4).animation;
+  for (int p = 0; p < a.num_poses(); ++p) {
+    const Eigen::Matrix3d r = Eigen::AngleAxisd(0.3 * (p + 1), Eigen::Vector3d(1, 2, 0.5).normalized()).matrix();
+    const Eigen::RowVector3d t(0.1 * p, -0.2, 0.05 * p);
+    a.poses.middleRows(3 * p, 3) = ((a.rest * r.transpose()).rowwise() + t).transpose();
+  }
+  EXPECT_LT(run(a, 1).metrics.e_rms, 1e-6);
+}
+
+TEST_F(DegenerateFit, ManyDisconnectedPieces) {
+  // Six separate tubes, each moved by its own bones, side by side: one mesh of six connected components.
+  Animation all;
+  const int pieces = 6;
+  std::vector<Animation> parts;
+  for (int k = 0; k < pieces; ++k) {
+    SyntheticOptions so;
+    so.handles = 2;
+    so.poses = 6;
+    so.rings = 10;
+    so.segments = 8;
+    so.seed = 10 + k;
+    parts.push_back(make_synthetic_animation(so).animation);
+    parts.back().rest.col(1).array() += 3.0 * k;  // apart along y, in the rest pose and in every pose
+    for (int p = 0; p < so.poses; ++p) parts.back().poses.row(3 * p + 1).array() += 3.0 * k;
+  }
+  const int n = parts[0].num_vertices(), f = static_cast<int>(parts[0].faces.rows());
+  all.rest.resize(n * pieces, 3);
+  all.faces.resize(f * pieces, 3);
+  all.poses.resize(parts[0].poses.rows(), n * pieces);
+  for (int k = 0; k < pieces; ++k) {
+    all.rest.middleRows(n * k, n) = parts[k].rest;
+    all.faces.middleRows(f * k, f) = parts[k].faces.array() + n * k;
+    all.poses.middleCols(n * k, n) = parts[k].poses;
+  }
+  const FitResult r = run(all, 2 * pieces);
+  EXPECT_LT(r.metrics.e_rms, 1.0);
+}
+
+TEST_F(DegenerateFit, DuplicateVertices) {
+  // Every vertex of the first half of the tube appears twice (a seam): the copy has the same positions in every
+  // pose, and the faces of one side use it.
+  const Animation a = tube(4).animation;
+  const int n = a.num_vertices(), extra = n / 2;
+  Animation d = a;
+  d.rest.conservativeResize(n + extra, 3);
+  d.poses.conservativeResize(Eigen::NoChange, n + extra);
+  for (int i = 0; i < extra; ++i) {
+    d.rest.row(n + i) = a.rest.row(i);
+    d.poses.col(n + i) = a.poses.col(i);
+  }
+  for (int face = 0; face < d.faces.rows(); face += 2)
+    for (int c = 0; c < 3; ++c)
+      if (d.faces(face, c) < extra) d.faces(face, c) += n;
+  const FitResult plain = run(a, 3), duplicated = run(d, 3);
+  EXPECT_LT(duplicated.metrics.e_rms, 2 * plain.metrics.e_rms + 1e-3);
+  // A vertex and its copy move identically, so they get the same weights (to the solver's precision).
+  EXPECT_LT((duplicated.rig.weights.topRows(extra) - duplicated.rig.weights.bottomRows(extra)).cwiseAbs().maxCoeff(),
+            1e-3);
+}
+
+TEST_F(DegenerateFit, PlanarAndLineLikeMeshes) {
+  Animation flat = tube(4).animation;  // squash the tube into a plane (z = 0) in every pose
+  flat.rest.col(2).setZero();
+  for (int p = 0; p < flat.num_poses(); ++p) flat.poses.row(3 * p + 2).setZero();
+  EXPECT_LT(run(flat, 3).metrics.e_rms, 50.0);
+  Animation line = flat;  // and then into a line (y = 0 too)
+  line.rest.col(1).setZero();
+  for (int p = 0; p < line.num_poses(); ++p) line.poses.row(3 * p + 1).setZero();
+  EXPECT_LT(run(line, 3).metrics.e_rms, 50.0);
+}
+
+TEST_F(DegenerateFit, VeryManyHandlesForASmallMesh) {
+  SyntheticOptions so;
+  so.handles = 2;
+  so.poses = 30;
+  so.rings = 4;
+  so.segments = 5;  // 20 vertices
+  const FitResult r = run(make_synthetic_animation(so).animation, 20);
+  EXPECT_EQ(r.rig.weights.cols(), 20);
   EXPECT_LT(r.metrics.e_rms, 1e-3);
 }

@@ -31,9 +31,9 @@ struct RefineOptions {
   /// that each handle dominates, improved by k-means rounds (cluster_rounds): E_RMS 2.6 at the start, 1.56 after 30.
   bool rigid = false;
   /// λ ≥ 0, the weight of the Laplacian smoothness term over the mesh edges. λ = 1 makes a jump of 1 in one weight
-  /// across one edge cost as much as an E_RMS of 1 at one vertex. Its effect depends on the error level: on a synthetic tube
-  /// with E_RMS 8.6, λ = 10 barely changes the weights and λ = 1000 halves their roughness (Σ_edges |ΔW|²) for a 6 %
-  /// higher error.
+  /// across one edge cost as much as an E_RMS of 1 at one vertex. Its effect depends on the error level: on a synthetic
+  /// tube with E_RMS 8.6, λ = 10 barely changes the weights and λ = 1000 halves their roughness (Σ_edges |ΔW|²) for a 6
+  /// % higher error.
   double smoothness = 0;
   /// With rigid: rounds of k-means with rigid motions that place the handles before the refinement (each vertex
   /// joins the handle whose motion fits its trajectory best). Range [0, 100000].

@@ -60,7 +60,10 @@ Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::Matri
   };
   // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ c_i (4H): the normal equations of all 3P rows.
   Sums sums = parallel_block_sum<Sums>(
-      n, kVertexBlock, [&] { return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows)}; },
+      n, kVertexBlock,
+      [&] {
+        return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows)};
+      },
       [&](int b, int e, Sums& out) {
         thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see VertexSystems::compute)
         k.resize(m, e - b);

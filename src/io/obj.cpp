@@ -254,7 +254,8 @@ std::vector<std::string> list_obj_files(const std::string& dir) {
   return paths;
 }
 
-Animation read_animation(const std::string& rest_path, const std::vector<std::string>& pose_args) {
+Animation read_animation(const std::string& rest_path, const std::vector<std::string>& pose_args,
+                         std::vector<std::string>* warnings) {
   std::vector<std::string> pose_files;
   for (const std::string& arg : pose_args) {
     std::error_code ec;
@@ -289,6 +290,7 @@ Animation read_animation(const std::string& rest_path, const std::vector<std::st
   // Exceptions must not leave an OpenMP region: each pose keeps its own, and the first by pose index is rethrown so
   // that the message does not depend on thread timing.
   std::vector<std::exception_ptr> errors(pose_files.size());
+  std::vector<char> other_faces(pose_files.size(), 0), same_as_rest(pose_files.size(), 0);
 #pragma omp parallel for schedule(dynamic)
   for (int p = 0; p < num_poses; ++p) {
     try {
@@ -298,12 +300,26 @@ Animation read_animation(const std::string& rest_path, const std::vector<std::st
                                                  " vertices, but the rest pose " + rest_file + " has " +
                                                  std::to_string(num_vertices));
       animation.poses.middleRows(3 * p, 3) = pose.vertices.transpose();
+      other_faces[p] = pose.faces.rows() > 0 && pose.faces != animation.faces;
+      same_as_rest[p] = pose.vertices == animation.rest;
     } catch (...) {
       errors[p] = std::current_exception();
     }
   }
   for (const std::exception_ptr& error : errors)
     if (error) std::rethrow_exception(error);
+  if (warnings) {
+    auto report = [&](const std::vector<char>& flags, const std::string& what) {
+      const auto first = std::find(flags.begin(), flags.end(), 1);
+      if (first == flags.end()) return;
+      const auto count = std::count(flags.begin(), flags.end(), 1);
+      warnings->push_back(pose_files[first - flags.begin()] +
+                          (count > 1 ? " (and " + std::to_string(count - 1) + " more poses)" : std::string()) + what);
+    };
+    report(other_faces, ": faces differ from the rest pose " + rest_file + "'s; using the rest pose's faces");
+    report(same_as_rest, ": identical to the rest pose " + rest_file +
+                             " (was the rest pose passed again among the poses?); it adds nothing to the fit");
+  }
 
   animation.pose_names.reserve(pose_files.size());
   for (const std::string& file : pose_files) animation.pose_names.push_back(fs::path(file).stem().string());

@@ -45,7 +45,10 @@ std::vector<std::string> list_obj_files(const std::string& dir);
 /// Reads an animation. Each entry of pose_args is an OBJ file or a directory of OBJ files (expanded with
 /// list_obj_files, in place). If rest_path is empty the first pose is the rest pose and is not counted as a pose.
 /// Faces come from the rest mesh. pose_names are the file stems. The pose files are parsed in parallel (OpenMP).
+/// @param[out] warnings  optional; gets one line each, naming the first such pose, if poses have faces that differ
+///                       from the rest pose's (they are ignored) or positions identical to the rest pose's
 /// @throws Error naming the file: unreadable, a vertex count different from the rest pose's, no poses at all.
-Animation read_animation(const std::string& rest_path, const std::vector<std::string>& pose_args);
+Animation read_animation(const std::string& rest_path, const std::vector<std::string>& pose_args,
+                         std::vector<std::string>* warnings = nullptr);
 
 }  // namespace hyperskin::io
