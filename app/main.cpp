@@ -73,6 +73,12 @@ int main(int argc, char** argv) {
                     "Step 2: weight vertices by the smallest singular value of their system (the authors' default)");
   fit_cmd->add_flag("!--no-unweighted-finish", cf.unweighted_finish,
                     "Step 2: stop after the weighted phase (the authors' energy) instead of finishing unweighted");
+  fit_cmd
+      ->add_option("--flat-coarse", cf.subsample_vertices,
+                   "Step 2: with more than twice this many vertices, converge on this many first, then finish on all "
+                   "(0 = off)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate, "Step 2: plain alternation, no extrapolated steps");
   fit_cmd->add_flag("!--no-normalize", cf.normalize_columns,
                     "Step 2: do not re-normalise the flat's points after each global step");

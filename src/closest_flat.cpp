@@ -229,24 +229,59 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     return solver.evaluate(plain, weighted);
   };
 
-  // Start: PCA of the best-fitted fraction of the vertices; automatic = the best of several after a few iterations.
-  std::vector<double> fractions = {options.start_fraction};
-  if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
   FlatSolver::State best;
   double best_fraction = 0;
-  for (double fraction : fractions) {
-    if (stop && best.flat.size() > 0) break;
-    const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
-    FlatSolver::State s =
-        solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
-    step = 2.0;
-    const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
-    for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular);
-    report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices", -1,
-           s.error);
-    if (best.flat.size() == 0 || s.error < best.error) {
-      best = std::move(s);
-      best_fraction = fraction;
+  const int coarse_count = options.subsample_vertices;
+  if (coarse_count > 0 && n > 2 * coarse_count) {
+    // Coarse to fine: converge on evenly spaced vertices first (the flat depends on the shape of the whole cloud of
+    // transforms, which a few thousand vertices already show), then finish on all of them from there.
+    std::vector<int> picked(coarse_count);
+    for (int k = 0; k < coarse_count; ++k) picked[k] = static_cast<int>((static_cast<long long>(k) * n) / coarse_count);
+    Animation sub;
+    sub.rest.resize(coarse_count, 3);
+    sub.poses.resize(animation.poses.rows(), coarse_count);
+    Eigen::MatrixXd sub_transforms(vertex_transforms.rows(), coarse_count);
+    Eigen::VectorXd sub_errors(coarse_count);
+    for (int k = 0; k < coarse_count; ++k) {
+      sub.rest.row(k) = animation.rest.row(picked[k]);
+      sub.poses.col(k) = animation.poses.col(picked[k]);
+      sub_transforms.col(k) = vertex_transforms.col(picked[k]);
+      sub_errors(k) = vertex_errors(picked[k]);
+    }
+    ClosestFlatOptions coarse_options = options;
+    coarse_options.subsample_vertices = 0;
+    auto coarse_progress = [&](const Progress& event) {
+      Progress e = event;
+      e.message = "coarse (" + std::to_string(coarse_count) + " vertices) " + e.message;
+      e.seconds = seconds();
+      const bool go = !progress || progress(e);
+      if (!go) stop = true;
+      return go;
+    };
+    const ClosestFlatResult coarse =
+        fit_closest_flat(sub, sub_transforms, sub_errors, handles, coarse_options, coarse_progress);
+    result.coarse_iterations = coarse.iterations;
+    best = solver.evaluate(coarse.flat, options.weight_by_min_singular);
+    best_fraction = coarse.start_fraction;
+    report("coarse flat on all vertices", -1, best.error);
+  } else {
+    // Start: PCA of the best-fitted fraction of the vertices; automatic = the best of several after a few iterations.
+    std::vector<double> fractions = {options.start_fraction};
+    if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
+    for (double fraction : fractions) {
+      if (stop && best.flat.size() > 0) break;
+      const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
+      FlatSolver::State s =
+          solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
+      step = 2.0;
+      const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
+      for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular);
+      report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices",
+             -1, s.error);
+      if (best.flat.size() == 0 || s.error < best.error) {
+        best = std::move(s);
+        best_fraction = fraction;
+      }
     }
   }
   result.start_fraction = best_fraction;

@@ -70,6 +70,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
       fit_closest_flat(unit, step1.transforms, step1.errors, H, options.closest_flat, relay);
   result.seconds_closest_flat = seconds_since(t);
   result.flat_iterations = step2.iterations;
+  result.flat_coarse_iterations = step2.coarse_iterations;
   result.start_fraction = step2.start_fraction;
   auto e_rms = [&](double squared) { return 1000.0 * std::sqrt(squared / (3.0 * n * P)) * 2.0; };  // unit diagonal
   for (double h : step2.history) result.flat_history.push_back(e_rms(h));

@@ -40,13 +40,17 @@ struct ClosestFlatOptions {
   /// Try a longer step W_old + s·(W_new − W_old) (s > 1, adapted) after every global step; keep it if it lowers the
   /// energy. Same fixed points as the plain alternation, many fewer iterations.
   bool extrapolate = true;
+  /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on this many
+  /// evenly spaced vertices, then continue on all of them from that flat. 0 = off. Range [0, inf).
+  int subsample_vertices = 2000;
 };
 
 struct ClosestFlatResult {
   Eigen::MatrixXd flat;         ///< 12P by H: W, the H points whose affine hull is the flat
   Eigen::MatrixXd coords;       ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
   double squared_error = 0;     ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
-  int iterations = 0;           ///< local/global iterations run (after the start)
+  int iterations = 0;           ///< local/global iterations run on all vertices (after the start)
+  int coarse_iterations = 0;    ///< iterations run on the coarse subset first (see subsample_vertices)
   double start_fraction = 0;    ///< the start fraction used
   std::vector<double> history;  ///< unweighted squared error after each iteration
   bool stopped_early = false;   ///< the progress callback asked to stop

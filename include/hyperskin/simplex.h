@@ -17,8 +17,10 @@ namespace hyperskin {
 
 struct SimplexOptions {
   /// Most sweeps over all rows. The error does not depend on it (any enclosing simplex reproduces the flat); more
-  /// sweeps only shrink the simplex, i.e. make the weights sparser. Range [0, 100000].
-  int max_sweeps = 10;
+  /// sweeps only shrink the simplex, i.e. make the weights sparser. Measured on horse-gallop H=30: 3, 5 and 10 sweeps
+  /// give the same weights to the eye (mean count of weights > 0.1 per vertex: 2.15, 2.03, 2.18) while Step 3 takes
+  /// 3.2, 3.9 and 4.9 s; for H ≤ joint_max_handles the joint steps finish the job. Range [0, 100000].
+  int max_sweeps = 3;
   /// Stop when a sweep shrinks the volume by less than this fraction. Range (0, 1).
   double relative_tolerance = 1e-3;
   /// Points per facet in the initial working set of each LP (the nearest to the facet). Range [1, N].
