@@ -85,7 +85,10 @@ if(HYPERSKIN_BUILD_APP)
 endif()
 
 # Where the shared datasets are, if they exist (tests skip their cases when not).
-get_filename_component(HYPERSKIN_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" ABSOLUTE)
+# -DHYPERSKIN_DATA_DIR=... points elsewhere (scripts/fuzz.sh points it at nothing: under ASan those tests take minutes).
+if(NOT DEFINED HYPERSKIN_DATA_DIR)
+  get_filename_component(HYPERSKIN_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" ABSOLUTE)
+endif()
 
 if(HYPERSKIN_BUILD_TESTS)
   enable_testing()

@@ -92,6 +92,11 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   fit_cmd
+      ->add_option("--simplex-coarse", sx.subsample_points,
+                   "Step 3: with more than twice this many vertices, start from the simplex of this many (0 = off)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  fit_cmd
       ->add_option("--simplex-joint-steps", sx.joint_steps,
                    "Step 3: most joint LP steps over all facets after the sweeps (0 = none)")
       ->capture_default_str()

@@ -183,12 +183,23 @@ void project_onto_flat(const Animation& animation, const Eigen::MatrixXd& flat, 
   errors = std::move(s.errors);
 }
 
+std::vector<int> coarse_vertices(int num_vertices, int count) {
+  std::vector<int> picked;
+  if (count <= 0 || num_vertices <= 2 * count) return picked;
+  picked.resize(count);
+  for (int k = 0; k < count; ++k) picked[k] = static_cast<int>((static_cast<long long>(k) * num_vertices) / count);
+  return picked;
+}
+
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
                                    const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
                                    const ProgressCallback& progress) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (handles < 1) throw Error(ErrorCode::InvalidArgument, "the number of handles must be at least 1");
-  if (vertex_transforms.rows() != 12 * P || vertex_transforms.cols() != n || vertex_errors.size() != n)
+  const std::vector<int> picked = coarse_vertices(n, options.subsample_vertices);
+  const bool coarse_only = !picked.empty() && vertex_transforms.cols() == static_cast<Eigen::Index>(picked.size());
+  if (vertex_transforms.rows() != 12 * P || (vertex_transforms.cols() != n && !coarse_only) ||
+      vertex_errors.size() != vertex_transforms.cols())
     throw Error(ErrorCode::InvalidArgument, "vertex transforms do not match the animation");
   if (options.start_fraction < 0 || options.start_fraction > 1)
     throw Error(ErrorCode::InvalidArgument, "start_fraction must be in [0, 1]");
@@ -206,7 +217,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   };
 
   // Vertices by increasing Step-1 residual.
-  std::vector<int> order(n);
+  std::vector<int> order(vertex_errors.size());  // (used by the PCA start, where there is one per vertex)
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return vertex_errors(a) < vertex_errors(b); });
 
@@ -231,12 +242,10 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
 
   FlatSolver::State best;
   double best_fraction = 0;
-  const int coarse_count = options.subsample_vertices;
-  if (coarse_count > 0 && n > 2 * coarse_count) {
+  if (!picked.empty()) {
     // Coarse to fine: converge on evenly spaced vertices first (the flat depends on the shape of the whole cloud of
     // transforms, which a few thousand vertices already show), then finish on all of them from there.
-    std::vector<int> picked(coarse_count);
-    for (int k = 0; k < coarse_count; ++k) picked[k] = static_cast<int>((static_cast<long long>(k) * n) / coarse_count);
+    const int coarse_count = static_cast<int>(picked.size());
     Animation sub;
     sub.rest.resize(coarse_count, 3);
     sub.poses.resize(animation.poses.rows(), coarse_count);
@@ -245,8 +254,8 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     for (int k = 0; k < coarse_count; ++k) {
       sub.rest.row(k) = animation.rest.row(picked[k]);
       sub.poses.col(k) = animation.poses.col(picked[k]);
-      sub_transforms.col(k) = vertex_transforms.col(picked[k]);
-      sub_errors(k) = vertex_errors(picked[k]);
+      sub_transforms.col(k) = vertex_transforms.col(coarse_only ? k : picked[k]);
+      sub_errors(k) = vertex_errors(coarse_only ? k : picked[k]);
     }
     ClosestFlatOptions coarse_options = options;
     coarse_options.subsample_vertices = 0;

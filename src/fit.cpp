@@ -61,7 +61,9 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   unit.poses = (animation.poses - centre.replicate(P, n)) / scale;
 
   auto t = std::chrono::steady_clock::now();
-  const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms);
+  // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the coarse vertices only.
+  const std::vector<int> coarse = coarse_vertices(n, options.closest_flat.subsample_vertices);
+  const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   result.seconds_vertex_transforms = seconds_since(t);
   relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms});
 

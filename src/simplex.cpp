@@ -234,7 +234,31 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
   hom.topRows(d) = points;
   hom.row(d).setOnes();
 
-  Eigen::MatrixXd x = initial_simplex(hom);
+  Eigen::MatrixXd x;
+  if (options.subsample_points > 0 && n > 2 * options.subsample_points) {
+    // Coarse to fine: the minimum-volume simplex of evenly spaced points, grown to enclose them all, is a far better
+    // start than the extreme points' simplex (whose first sweep dominated the cost: 2.5 of 4.9 s on horse-gallop).
+    const int m = options.subsample_points;
+    Eigen::MatrixXd sub(d, m);
+    for (int k = 0; k < m; ++k) sub.col(k) = points.col(static_cast<int>((static_cast<long long>(k) * n) / m));
+    SimplexOptions coarse = options;
+    coarse.subsample_points = 0;
+    coarse.joint_steps = 0;
+    auto relabel = [&](const Progress& event) {
+      if (!progress) return true;
+      Progress e = event;
+      e.message = "coarse (" + std::to_string(m) + " points) " + e.message;
+      return progress(e);
+    };
+    const SimplexResult start = min_volume_simplex(sub, coarse, relabel);
+    Eigen::MatrixXd corners_h(d + 1, d + 1);
+    corners_h.topRows(d) = start.corners;
+    corners_h.row(d).setOnes();
+    x = corners_h.inverse();
+    enclose(x, hom);
+  } else {
+    x = initial_simplex(hom);
+  }
   const double initial_det = std::abs(x.topLeftCorner(d, d).determinant());
   SimplexResult result;
   double last_det = initial_det;

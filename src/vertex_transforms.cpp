@@ -84,9 +84,9 @@ Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::Matri
   if (faces.rows() > 0 && faces.cols() != 3)
     throw Error(ErrorCode::InvalidInput, "faces must be F by 3, got " + std::to_string(faces.cols()) + " columns");
   if (faces.size() > 0 && (faces.minCoeff() < 0 || faces.maxCoeff() >= n))
-    throw Error(ErrorCode::InvalidInput, "face index " +
-                                             std::to_string(faces.minCoeff() < 0 ? faces.minCoeff() : faces.maxCoeff()) +
-                                             " out of range (" + std::to_string(n) + " vertices)");
+    throw Error(ErrorCode::InvalidInput,
+                "face index " + std::to_string(faces.minCoeff() < 0 ? faces.minCoeff() : faces.maxCoeff()) +
+                    " out of range (" + std::to_string(n) + " vertices)");
   std::vector<std::vector<int>> adjacent(n);
   for (int f = 0; f < faces.rows(); ++f)
     for (int e = 0; e < 3; ++e) {
@@ -113,7 +113,8 @@ Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::Matri
   return result;
 }
 
-VertexTransformsResult estimate_vertex_transforms(const Animation& animation, const VertexTransformsOptions& options) {
+VertexTransformsResult estimate_vertex_transforms(const Animation& animation, const VertexTransformsOptions& options,
+                                                  const std::vector<int>& only) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (n == 0) throw Error(ErrorCode::InvalidInput, "the animation has no vertices");
   if (P == 0) throw Error(ErrorCode::InvalidInput, "the animation has no poses");
@@ -136,16 +137,20 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
     for (int p = 0; p < P; ++p) pose_normals.middleRows(3 * p, 3) = vertex_normals(poses, 3 * p, animation.faces);
   }
 
+  for (int i : only)
+    if (i < 0 || i >= n) throw Error(ErrorCode::InvalidArgument, "estimate_vertex_transforms: vertex out of range");
+  const int count = only.empty() ? n : static_cast<int>(only.size());
   VertexTransformsResult result;
-  result.transforms.resize(12 * P, n);
-  result.errors.resize(n);
+  result.transforms.resize(12 * P, count);
+  result.errors.resize(count);
   const int R = 3 * P;
 
-  detail::parallel_blocks(n, 256, [&](int begin, int end) {
+  detail::parallel_blocks(count, 256, [&](int begin, int end) {
     // Reused by every vertex of the block: no allocation in the loop.
     Eigen::MatrixXd rhs(4, R), x(4, R);
     Eigen::VectorXd target(R), residual(R);
-    for (int i = begin; i < end; ++i) {
+    for (int slot = begin; slot < end; ++slot) {
+      const int i = only.empty() ? slot : only[slot];
       Eigen::Matrix4d normal_matrix = Eigen::Matrix4d::Zero();
       rhs.setZero();
       auto add_point = [&](const Eigen::Vector4d& vbar, const auto& target, double weight) {
@@ -179,7 +184,7 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
       for (int k = 0; k < 4; ++k)
         if (ev(k) > cutoff) inv(k) = 1.0 / ev(k);
       x.noalias() = eig.eigenvectors() * inv.asDiagonal() * (eig.eigenvectors().transpose() * rhs);
-      result.transforms.col(i) = Eigen::Map<const Eigen::VectorXd>(x.data(), 12 * P);
+      result.transforms.col(slot) = Eigen::Map<const Eigen::VectorXd>(x.data(), 12 * P);
 
       // Residual over the real neighbourhood (not the virtual points), as the authors measure it.
       auto squared_residual = [&](int j) {
@@ -189,7 +194,7 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
       };
       double cost = squared_residual(i);
       for (int t = rings.offsets[i]; t < rings.offsets[i + 1]; ++t) cost += squared_residual(rings.neighbors[t]);
-      result.errors(i) = std::sqrt(cost / (P * diag * diag));
+      result.errors(slot) = std::sqrt(cost / (P * diag * diag));
     }
   });
   return result;

@@ -56,9 +56,15 @@ struct ClosestFlatResult {
   bool stopped_early = false;   ///< the progress callback asked to stop
 };
 
+/// The vertices of the coarse phase (see ClosestFlatOptions::subsample_vertices): `count` evenly spaced indices, or
+/// none if it does not apply (count = 0 or N ≤ 2·count).
+std::vector<int> coarse_vertices(int num_vertices, int count);
+
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
-/// @param[in] vertex_transforms   Step 1's 12P by N transforms and N residuals
+/// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
+///                                applies, M = N or the M = subsample_vertices vertices coarse_vertices() names (then
+///                                Step 1 need not run on the others)
 /// @param[in] handles             H ≥ 1
 /// @param[in] progress            optional; receives one event per iteration (error = E_RMS)
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,

@@ -21,17 +21,17 @@ struct FitOptions {
 };
 
 struct FitResult {
-  Rig rig;          ///< in the input's units: v'_{p,i} = Σ_j W(i,j) T_{p,j} v̄_i
-  Metrics metrics;  ///< of the rig's reconstruction against the input
+  Rig rig;                    ///< in the input's units: v'_{p,i} = Σ_j W(i,j) T_{p,j} v̄_i
+  Metrics metrics;            ///< of the rig's reconstruction against the input
   Metrics unrefined_metrics;  ///< of Step 3's rig, before the refinement
   double seconds_vertex_transforms = 0, seconds_closest_flat = 0, seconds_simplex = 0, seconds_refine = 0;
-  int flat_iterations = 0;            ///< Step 2 iterations run on all vertices
-  int flat_coarse_iterations = 0;     ///< Step 2 iterations run first on the coarse subset
-  double start_fraction = 0;          ///< Step 2's start: the fraction of best-fitted vertices used
-  int simplex_sweeps = 0;             ///< Step 3 sweeps run
-  double flat_e_rms = 0;              ///< E_RMS of the projection onto the flat (Step 3 keeps it)
-  std::vector<double> flat_history;   ///< E_RMS after each Step 2 iteration
-  int refine_iterations = 0;          ///< refinement passes run
+  int flat_iterations = 0;           ///< Step 2 iterations run on all vertices
+  int flat_coarse_iterations = 0;    ///< Step 2 iterations run first on the coarse subset
+  double start_fraction = 0;         ///< Step 2's start: the fraction of best-fitted vertices used
+  int simplex_sweeps = 0;            ///< Step 3 sweeps run
+  double flat_e_rms = 0;             ///< E_RMS of the projection onto the flat (Step 3 keeps it)
+  std::vector<double> flat_history;  ///< E_RMS after each Step 2 iteration
+  int refine_iterations = 0;         ///< refinement passes run
   /// E_RMS-equivalent of the refinement objective: entry 0 at its start (after projecting onto the constraints),
   /// then after each pass (with smoothness it includes the smoothness term).
   std::vector<double> refine_history;

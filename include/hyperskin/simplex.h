@@ -33,6 +33,9 @@ struct SimplexOptions {
   /// Largest H for which the joint steps run (measured: one step takes ~0.01 s at H = 4 but 15–60 s at H = 30 on
   /// horse-gallop). Range [2, inf).
   int joint_max_handles = 12;
+  /// Coarse to fine: with more than twice this many points, start from the minimum-volume simplex of this many evenly
+  /// spaced points (grown to enclose all). 0 = off. Range [0, inf).
+  int subsample_points = 2000;
 };
 
 struct SimplexResult {

@@ -17,7 +17,7 @@ struct SyntheticOptions {
   /// Sparse weights: every bone's falloff minus this, clipped at 0 (0.1 gives at most 2 influences per vertex and
   /// vertices that move with one bone alone). 0 = dense weights (every bone influences every vertex).
   double weight_cutoff = 0.0;
-  double noise = 0.0;      ///< Gaussian noise added to the deformed positions (non-LBS motion), in tube lengths
+  double noise = 0.0;  ///< Gaussian noise added to the deformed positions (non-LBS motion), in tube lengths
   unsigned seed = 1;
 };
 

@@ -41,8 +41,11 @@ Neighborhoods mesh_neighborhoods(const Eigen::MatrixXd& rest, const Eigen::Matri
 /// Step 1: least-squares affine transform of every vertex's neighbourhood, for all poses at once (one 4x4 normal
 /// matrix per vertex shared by all 3P right-hand sides).
 /// @param[in] animation  N vertices, P ≥ 1 poses
+/// @param[in] only       optional: the vertices to estimate (their neighbourhoods still come from the whole mesh);
+///                       the result then has one column / entry per entry of `only`, in its order. Empty = all N.
 /// @throws Error(InvalidInput) if the animation has no vertices or no poses, or a face index outside [0, N).
 VertexTransformsResult estimate_vertex_transforms(const Animation& animation,
-                                                  const VertexTransformsOptions& options = {});
+                                                  const VertexTransformsOptions& options = {},
+                                                  const std::vector<int>& only = {});
 
 }  // namespace hyperskin

@@ -61,8 +61,7 @@ Eigen::MatrixXd parse_dmat(std::string_view all, const std::string& path) {
   for_each_token(header_line, 1, [&](std::string_view token, long) {
     long long value = -1;
     const auto [end, ec] = std::from_chars(token.data(), token.data() + token.size(), value);
-    if (ec != std::errc() || end != token.data() + token.size() || value < 0 || value > INT_MAX)
-      header_ok = false;
+    if (ec != std::errc() || end != token.data() + token.size() || value < 0 || value > INT_MAX) header_ok = false;
     dims.push_back(value);
   });
   if (!header_ok || dims.size() != 2)
