@@ -27,9 +27,7 @@ if(HYPERSKIN_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "HYPERSKIN_FUZZ needs clang (libFuzzer), e.g. -DCMAKE_CXX_COMPILER=clang++-14")
   endif()
-  set(HYPERSKIN_SANITIZE ON)
-  # Coverage feedback for libFuzzer from the library too; only the fuzz targets link libFuzzer's main.
-  add_compile_options(-fsanitize=fuzzer-no-link)
+  set(HYPERSKIN_SANITIZE ON)  # fuzz/CMakeLists.txt adds libFuzzer's coverage instrumentation to the libraries
 endif()
 if(HYPERSKIN_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)

@@ -7,3 +7,6 @@ bash scripts/install-deps.sh
 bash scripts/build.sh
 cd build
 ctest --output-on-failure -j"$(nproc)"
+# The unit tests again under ASan + UBSan (clang, build-fuzz/), then every libFuzzer target for 12 s.
+cd ..
+bash scripts/fuzz.sh

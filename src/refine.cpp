@@ -306,14 +306,33 @@ class Refiner {
   /// largest weight is that handle's. Step 3's corners are extrapolated points of the flat, far from any rigid
   /// motion, so projecting their transforms onto rotations would start far off; the vertices that a handle
   /// dominates move nearly rigidly with it.
-  void rigid_start(int rounds) {
+  /// from_weights: the clusters start as every vertex's largest weight; otherwise from H seeds spread out by
+  /// farthest-point sampling over the vertices' trajectories (rest and deformed positions), each vertex joining the
+  /// nearest seed.
+  void rigid_start(int rounds, bool from_weights) {
     std::vector<int> label(n_);
-    for (int i = 0; i < n_; ++i) {
-      Eigen::Index j;
-      coords_.col(i).maxCoeff(&j);
-      label[i] = static_cast<int>(j);
+    if (from_weights) {
+      for (int i = 0; i < n_; ++i) {
+        Eigen::Index j;
+        coords_.col(i).maxCoeff(&j);
+        label[i] = static_cast<int>(j);
+      }
+    } else {
+      auto distance = [&](int a, int b) {
+        return (vbar_.col(a) - vbar_.col(b)).squaredNorm() + (poses_.col(a) - poses_.col(b)).squaredNorm();
+      };
+      std::vector<double> nearest(n_, std::numeric_limits<double>::infinity());
+      std::fill(label.begin(), label.end(), 0);
+      int seed = 0;
+      for (int j = 0; j < H_; ++j) {
+        for (int i = 0; i < n_; ++i) {
+          const double dist = distance(i, seed);
+          if (dist < nearest[i]) nearest[i] = dist, label[i] = j;
+        }
+        seed = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
+      }
     }
-    fit_clusters(label, true);
+    fit_clusters(label, from_weights);
     // Then a few rounds of k-means with rigid motions (as in Le & Deng 2012): every vertex joins the handle whose
     // motion explains its trajectory best, and every handle's motion is re-fitted to its vertices.
     for (int round = 0; round < rounds; ++round) {
@@ -585,14 +604,19 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
 
   // The start: the given rig projected onto the constraints (rotations, K influences).
   if (options.rigid) {
-    // Two starts, keep the better: rigid motions of the handles' clusters (good when Step 3's corners are far from
-    // rigid, as on real data), and the nearest rotations of Step 3's own transforms (exact when the animation is).
+    // Three starts, keep the best: rigid motions of clusters (good when Step 3's corners are far from rigid, as on
+    // real data) seeded by the largest weights or spread over the trajectories, and the nearest rotations of Step 3's
+    // own transforms (exact when the animation is rigid and Step 3 found the true simplex).
     auto polar = std::make_unique<Refiner>(animation, start, options);
     polar->project_to_rotations();
     polar->rigid_transforms();
     polar->weights();
-    refiner->rigid_start(options.cluster_rounds);
+    auto spread = std::make_unique<Refiner>(animation, start, options);
+    spread->rigid_start(options.cluster_rounds, false);
+    spread->weights();
+    refiner->rigid_start(options.cluster_rounds, true);
     refiner->weights();
+    if (spread->objective() < refiner->objective()) refiner = std::move(spread);
     if (polar->objective() < refiner->objective()) refiner = std::move(polar);
   } else if (options.max_influences > 0 && options.max_influences < H) {
     refiner->weights();
