@@ -125,7 +125,7 @@ void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, in
   };
   const std::vector<int> current_support = support(w);
   Eigen::VectorXd dense = w;
-  const double dense_value = simplex_qp(q, l, all, dense);
+  simplex_qp(q, l, all, dense);
   if (max_influences <= 0 || static_cast<int>(support(dense).size()) <= max_influences) {
     w = dense;
     return;
@@ -179,7 +179,6 @@ void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, in
     }
     consider(x, qp_value(q, l, x));
   }
-  (void)dense_value;
   w = best;
 }
 
@@ -330,6 +329,35 @@ class Refiner {
           if (dist < nearest[i]) nearest[i] = dist, label[i] = j;
         }
         seed = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
+      }
+      const int lloyd = 10;
+      // Lloyd iterations on the trajectories: centroids, then every vertex to the nearest centroid. Measured on
+      // horse-gallop H=30 K=4: the rigid start falls from E_RMS 2.78 to 2.18 with 10 of them, 1.54 → 1.41 after 20
+      // passes (30 iterations: no better).
+      const int dim = 3 + static_cast<int>(poses_.rows());
+      for (int it = 0; it < lloyd; ++it) {
+        Eigen::MatrixXd centroids = Eigen::MatrixXd::Zero(dim, H_);
+        Eigen::VectorXd counts = Eigen::VectorXd::Zero(H_);
+        for (int i = 0; i < n_; ++i) {
+          centroids.col(label[i]).head(3) += vbar_.col(i).head<3>();
+          centroids.col(label[i]).tail(dim - 3) += poses_.col(i);
+          counts(label[i]) += 1;
+        }
+        for (int j = 0; j < H_; ++j)
+          if (counts(j) > 0) centroids.col(j) /= counts(j);
+        detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
+          Eigen::VectorXd traj(dim);
+          for (int i = b; i < e; ++i) {
+            traj.head(3) = vbar_.col(i).head<3>();
+            traj.tail(dim - 3) = poses_.col(i);
+            double best = std::numeric_limits<double>::infinity();
+            for (int j = 0; j < H_; ++j) {
+              if (counts(j) == 0) continue;
+              const double dd = (centroids.col(j) - traj).squaredNorm();
+              if (dd < best) best = dd, label[i] = j;
+            }
+          }
+        });
       }
     }
     fit_clusters(label, from_weights);

@@ -29,7 +29,8 @@ struct RefineOptions {
   /// Step 3's transforms (its corners are extrapolated points of the flat, far from any rigid motion: measured on
   /// horse-gallop H=30, K=4, E_RMS 116 at the start and 9.3 after 30 passes) but the best of three: that, and rigid
   /// motions fitted to clusters of vertices (seeded by each vertex's largest weight, or by farthest-point sampling of
-  /// the trajectories) improved by k-means rounds (cluster_rounds): E_RMS 2.6–3.6 at the start, 1.3–1.6 after 50.
+  /// the trajectories and Lloyd iterations), improved by k-means rounds with rigid motions (cluster_rounds): E_RMS 2.2
+  /// at the start, 1.31 after 50 passes.
   bool rigid = false;
   /// λ ≥ 0, the weight of the Laplacian smoothness term over the mesh edges. λ = 1 makes a jump of 1 in one weight
   /// across one edge cost as much as an E_RMS of 1 at one vertex. Its effect depends on the error level: on a synthetic
