@@ -7,6 +7,7 @@
 #include <hyperskin/refine.h>
 #include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
+#include <omp.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -245,4 +246,29 @@ TEST(Refine, RealDataPassesAreMonotoneAndMeetTheRigidTarget) {
   expect_rigid(r.rig);
   EXPECT_LE(max_nonzeros(r.rig.weights), 4);
   EXPECT_LE(r.metrics.e_rms, 6.0);  // the target for pcow H=18 --rigid --max-influences 4
+}
+
+TEST(Refine, SameResultForOneAndTwoThreads) {
+  SyntheticOptions so;  // more than 2 blocks of 256 vertices, so that the loops really run in parallel
+  so.handles = 5;
+  so.rings = 80;
+  so.segments = 12;
+  so.noise = 2e-3;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  const Rig start = unrefined_rig(s.animation, 5);
+  RefineOptions o;
+  o.rigid = true;
+  o.max_influences = 3;
+  o.smoothness = 100;
+  o.solve_rest = true;
+  o.max_iterations = 5;
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);
+  const RefineResult one = refine_rig(s.animation, start, o);
+  omp_set_num_threads(2);
+  const RefineResult two = refine_rig(s.animation, start, o);
+  omp_set_num_threads(threads);
+  EXPECT_EQ(one.rig.weights, two.rig.weights);
+  EXPECT_EQ(one.rig.transforms, two.rig.transforms);
+  EXPECT_EQ(one.rig.rest, two.rig.rest);
 }
