@@ -277,3 +277,21 @@ TEST_F(Cli, CtrlCStopsTheFitAndLeavesNoOutput) {
   EXPECT_FALSE(fs::exists(out));
   EXPECT_FALSE(has_hidden_entries(dir_));
 }
+
+TEST_F(Cli, OutputFilesAreBitIdenticalAcrossRunsAndThreadCounts) {
+  ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 4 --poses 6 --rings 80").code, 0);  // > 2 blocks of 256
+  auto fit_to = [&](const fs::path& out, int threads) {
+    return run("fit -q --threads " + std::to_string(threads) + " --rest " + q(dir_ / "big/rest.obj") + " -H 4 -K 3 -o " +
+               q(out) + " " + q(dir_ / "big/poses"))
+        .code;
+  };
+  ASSERT_EQ(fit_to(dir_ / "a", 1), 0);
+  ASSERT_EQ(fit_to(dir_ / "b", 2), 0);
+  ASSERT_EQ(fit_to(dir_ / "c", 2), 0);
+  auto bytes = [](const fs::path& p) {
+    std::ifstream f(p, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(f), {});
+  };
+  for (const char* file : {"weights.npy", "transforms.npy"})
+    for (const char* other : {"b", "c"}) EXPECT_EQ(bytes(dir_ / "a" / file), bytes(dir_ / other / file)) << file;
+}

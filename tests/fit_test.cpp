@@ -171,23 +171,35 @@ class DegenerateFit : public ::testing::Test {
     expect_valid_weights(r.rig.weights);
     return r;
   }
+  /// True if one of the fit's warnings contains `text`.
+  static bool warns(const FitResult& r, const std::string& text) {
+    for (const auto& w : r.warnings)
+      if (w.find(text) != std::string::npos) return true;
+    return false;
+  }
 };
 
 TEST_F(DegenerateFit, SinglePose) {
   // One pose gives each vertex only 3 equations, so the flat converges slowly (0.002 after the 300 iterations).
-  EXPECT_LT(run(tube(1).animation, 3).metrics.e_rms, 0.01);
+  const FitResult r = run(tube(1).animation, 3);
+  EXPECT_LT(r.metrics.e_rms, 0.01);
+  EXPECT_TRUE(warns(r, "only 1 pose"));
 }
 
 TEST_F(DegenerateFit, StaticAnimation) {
   Animation a = tube(4).animation;
   for (int p = 0; p < a.num_poses(); ++p) a.poses.middleRows(3 * p, 3) = a.rest.transpose();
-  EXPECT_LT(run(a, 3).metrics.e_rms, 1e-6);
+  const FitResult r = run(a, 3);
+  EXPECT_LT(r.metrics.e_rms, 1e-6);
+  EXPECT_TRUE(warns(r, "static animation"));
 }
 
 TEST_F(DegenerateFit, PointCloudWithoutFaces) {
   Animation a = tube(4).animation;
   a.faces.resize(0, 3);
-  EXPECT_LT(run(a, 3).metrics.e_rms, 1e-3);
+  const FitResult r = run(a, 3);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+  EXPECT_TRUE(warns(r, "point cloud"));
 }
 
 TEST_F(DegenerateFit, OneHandle) {
@@ -210,7 +222,9 @@ TEST_F(DegenerateFit, RigidBodyAnimationNeedsOneHandle) {
     const Eigen::RowVector3d t(0.1 * p, -0.2, 0.05 * p);
     a.poses.middleRows(3 * p, 3) = ((a.rest * r.transpose()).rowwise() + t).transpose();
   }
-  EXPECT_LT(run(a, 1).metrics.e_rms, 1e-6);
+  const FitResult r = run(a, 1);
+  EXPECT_LT(r.metrics.e_rms, 1e-6);
+  EXPECT_TRUE(r.warnings.empty()) << r.warnings.front();  // a legal, well-posed animation: nothing to warn about
 }
 
 TEST_F(DegenerateFit, ManyDisconnectedPieces) {
@@ -240,6 +254,7 @@ TEST_F(DegenerateFit, ManyDisconnectedPieces) {
   }
   const FitResult r = run(all, 2 * pieces);
   EXPECT_LT(r.metrics.e_rms, 1.0);
+  EXPECT_TRUE(warns(r, "6 separate pieces"));
 }
 
 TEST_F(DegenerateFit, DuplicateVertices) {
@@ -258,6 +273,8 @@ TEST_F(DegenerateFit, DuplicateVertices) {
     for (int c = 0; c < 3; ++c)
       if (d.faces(face, c) < extra) d.faces(face, c) += n;
   const FitResult plain = run(a, 3), duplicated = run(d, 3);
+  EXPECT_TRUE(warns(duplicated, std::to_string(extra) + " vertices duplicate another"));
+  EXPECT_FALSE(warns(plain, "duplicate"));
   EXPECT_LT(duplicated.metrics.e_rms, 2 * plain.metrics.e_rms + 1e-3);
   // A vertex and its copy move identically, so they get the same weights (to the solver's precision).
   EXPECT_LT((duplicated.rig.weights.topRows(extra) - duplicated.rig.weights.bottomRows(extra)).cwiseAbs().maxCoeff(),
@@ -268,11 +285,15 @@ TEST_F(DegenerateFit, PlanarAndLineLikeMeshes) {
   Animation flat = tube(4).animation;  // squash the tube into a plane (z = 0) in every pose
   flat.rest.col(2).setZero();
   for (int p = 0; p < flat.num_poses(); ++p) flat.poses.row(3 * p + 2).setZero();
-  EXPECT_LT(run(flat, 3).metrics.e_rms, 50.0);
+  const FitResult planar = run(flat, 3);
+  EXPECT_LT(planar.metrics.e_rms, 50.0);
+  EXPECT_TRUE(warns(planar, "planar"));
   Animation line = flat;  // and then into a line (y = 0 too)
   line.rest.col(1).setZero();
   for (int p = 0; p < line.num_poses(); ++p) line.poses.row(3 * p + 1).setZero();
-  EXPECT_LT(run(line, 3).metrics.e_rms, 50.0);
+  const FitResult linear = run(line, 3);
+  EXPECT_LT(linear.metrics.e_rms, 50.0);
+  EXPECT_TRUE(warns(linear, "line-like"));
 }
 
 TEST_F(DegenerateFit, VeryManyHandlesForASmallMesh) {
