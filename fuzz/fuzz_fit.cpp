@@ -9,7 +9,7 @@
 ///           64 no column normalisation, 128 one coordinate becomes NaN or infinite
 ///   byte 4  F = b % (2N + 1) triangles (0: a point cloud)
 ///   byte 5  refinement: bits 0-1 passes 0, 1, 2 or 4; 4 rigid; 8 solve_rest; bits 4-5 max_influences 0..3;
-///           64 smoothness 1; 128 Step 2's coarse phase on 4 vertices (when N > 8)
+///           64 smoothness 1; 128 Step 2's coarse phase on 4 vertices when N > 8 (only with HYPERSKIN_FUZZ_KNOWN=1)
 ///   then    3F face indices (b % N, or the signed byte itself with flag 32),
 ///           3N rest coordinates and 3NP pose coordinates (signed byte / 16, or rest + signed byte / 256 with
 ///           flag 16); with flag 128 a final byte picks which coordinate becomes non-finite.
@@ -51,6 +51,9 @@ class ByteReader {
 /// - refine.rigid can return handle transforms that are not rotations: zero matrices for handles without weight
 ///   (fit_rigid_unused_handles_zero.bin: all vertices at one point), and far from orthonormal ones for handles with
 ///   weight on some inputs (fit_rigid_not_rotation.bin). Otherwise the rotation check is skipped.
+/// - Step 2's coarse phase (closest_flat.subsample_vertices) can return a NaN flat, and so NaN transforms, without an
+///   error (fit_coarse_phase_nan.bin: 4 of 12 vertices). Otherwise the coarse phase is off (it needs N > 4000 with
+///   the default subsample_vertices, far beyond what this target builds).
 bool fuzz_known = false;
 
 }  // namespace
@@ -103,7 +106,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   options.closest_flat.start_trial_iterations = 2;
   options.closest_flat.max_iterations = 8;
   options.closest_flat.tolerance_window = 2;
-  options.closest_flat.subsample_vertices = (refine_flags & 128) ? 4 : 0;
+  options.closest_flat.subsample_vertices = (fuzz_known && (refine_flags & 128)) ? 4 : 0;
   options.simplex.max_sweeps = 3;
   options.simplex.joint_steps = 3;
   constexpr int kPasses[4] = {0, 1, 2, 4};
@@ -141,8 +144,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
               "rigid transform that is not a rotation");
         }
     }
-    if (options.refine.solve_rest)
-      fuzz::require(rig.rest.rows() == N && rig.rest.cols() == 3 && rig.rest.allFinite(), "bad solved rest pose");
+    // Its own rest positions (solve_rest) are N by 3 and finite, or absent: fit keeps Step 3's rig, which uses the
+    // animation's, when the refinement did not lower the error.
+    fuzz::require(rig.rest.size() == 0 || (rig.rest.rows() == N && rig.rest.cols() == 3 && rig.rest.allFinite()),
+                  "bad solved rest pose");
   });
   return 0;
 }

@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Sanitizers and fuzzing: builds everything with clang, AddressSanitizer and UBSan into build-fuzz/ (HYPERSKIN_FUZZ=ON,
 # HYPERSKIN_SANITIZE=ON), runs the unit tests there, then runs each libFuzzer target for SECONDS (default 12) over its
-# seed corpus in fuzz/corpus/<target>/. Fails on a failing test or on any fuzzer finding (crash, sanitizer report,
-# timeout, out-of-memory), whose input is kept under build-fuzz/findings/.
+# seed corpus in fuzz/corpus/<target>/, as many targets at a time as there are cores. Fails on a failing test or on any
+# fuzzer finding (crash, sanitizer report, broken postcondition, timeout, out-of-memory), whose input and log are kept
+# in build-fuzz/findings/<target>/.
 #
-#   scripts/fuzz.sh                      what scripts/test.sh runs: tests + 12 s per target (about a minute)
-#   scripts/fuzz.sh 600 fuzz_fit         a long run of one target (--no-tests skips the unit tests)
+#   scripts/fuzz.sh [--no-tests] [SECONDS [TARGET...]]
+#   scripts/fuzz.sh                            what scripts/test.sh runs: the tests, then 12 s per target
+#   scripts/fuzz.sh --no-tests 600 fuzz_fit    a long run of one target, without the unit tests
 #
 # New inputs that a run finds go to a temporary folder, so the committed corpora stay as they are. The real-data tests
 # (../shared/data) are skipped here: under ASan they take many minutes, and the normal build runs them.
@@ -42,12 +44,12 @@ fi
 
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
-mkdir -p "$build/findings"
 
 # One target: the first folder receives the new inputs (the temporary one), the seed folder is only read. -timeout:
 # one input taking more than 10 s is a finding; -rss_limit_mb: so is more than 2 GiB.
 fuzz_one() {
   local target="$1" rc=0
+  rm -rf "${build:?}/findings/$target"
   mkdir -p "$work/$target/corpus" "$work/$target/artifacts"
   "$build/fuzz/$target" "$work/$target/corpus" "fuzz/corpus/${target#fuzz_}" -max_total_time="$seconds" -timeout=10 \
     -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$work/$target/artifacts/" > "$work/$target/log" 2>&1 ||
@@ -78,10 +80,10 @@ for target in "${targets[@]}"; do
   corpus="$(sed -n 's/.* corp: \([0-9]*\).*/\1/p' <<< "$status")"
   if [ "$rc" -ne 0 ]; then
     failed+=("$target")
-    cp "$work/$target/artifacts/"* "$build/findings/" 2>/dev/null || true
-    cp "$log" "$build/findings/$target.log"
+    mkdir -p "$build/findings/$target"
+    cp "$work/$target/artifacts/"* "$log" "$build/findings/$target/" 2>/dev/null || true
     grep -v -E '^#[0-9]+|NEW_FUNC' "$log" | tail -60
-    echo "$target: FINDING (exit $rc) after ${runs:-?} runs; its input and log are in $build/findings/"
+    echo "$target: FINDING (exit $rc) after ${runs:-?} runs; its input and log are in $build/findings/$target/"
   else
     echo "$target: ${runs:-?} runs in ${seconds}s, corpus ${corpus:-?} inputs, coverage ${cov:-?} edges, no findings"
   fi

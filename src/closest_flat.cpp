@@ -183,9 +183,10 @@ void project_onto_flat(const Animation& animation, const Eigen::MatrixXd& flat, 
   errors = std::move(s.errors);
 }
 
-std::vector<int> coarse_vertices(int num_vertices, int count) {
+std::vector<int> coarse_vertices(int num_vertices, int count, int handles) {
   std::vector<int> picked;
-  if (count <= 0 || num_vertices <= 2 * count) return picked;
+  // The coarse subset must determine the flat: many more vertices than handles.
+  if (count <= 0 || num_vertices <= 2 * count || count < 20 * handles) return picked;
   picked.resize(count);
   for (int k = 0; k < count; ++k) picked[k] = static_cast<int>((static_cast<long long>(k) * num_vertices) / count);
   return picked;
@@ -196,7 +197,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
                                    const ProgressCallback& progress) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (handles < 1) throw Error(ErrorCode::InvalidArgument, "the number of handles must be at least 1");
-  const std::vector<int> picked = coarse_vertices(n, options.subsample_vertices);
+  const std::vector<int> picked = coarse_vertices(n, options.subsample_vertices, handles);
   const bool coarse_only = !picked.empty() && vertex_transforms.cols() == static_cast<Eigen::Index>(picked.size());
   if (vertex_transforms.rows() != 12 * P || (vertex_transforms.cols() != n && !coarse_only) ||
       vertex_errors.size() != vertex_transforms.cols())
@@ -270,7 +271,16 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     const ClosestFlatResult coarse =
         fit_closest_flat(sub, sub_transforms, sub_errors, handles, coarse_options, coarse_progress);
     result.coarse_iterations = coarse.iterations;
-    best = solver.evaluate(coarse.flat, options.weight_by_min_singular);
+    if (coarse.flat.allFinite()) {
+      best = solver.evaluate(coarse.flat, options.weight_by_min_singular);
+    } else {  // a safety net: start from the coarse vertices' PCA instead
+      std::vector<int> sub_order(coarse_count);
+      std::iota(sub_order.begin(), sub_order.end(), 0);
+      std::stable_sort(sub_order.begin(), sub_order.end(), [&](int a, int b) { return sub_errors(a) < sub_errors(b); });
+      best = solver.evaluate(
+          pca_start(sub_transforms, sub_order, std::max(coarse_count / 2, std::min(coarse_count, handles)), handles),
+          options.weight_by_min_singular);
+    }
     best_fraction = coarse.start_fraction;
     report("coarse flat on all vertices", -1, best.error);
   } else {

@@ -106,6 +106,11 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   if (!animation.rest.allFinite() || !animation.poses.allFinite())
     throw Error(ErrorCode::InvalidInput, "the animation has NaN or infinite coordinates");
 
+  const RefineOptions& r = options.refine;
+  if (r.max_iterations == 0 && (r.rigid || r.max_influences > 0 || r.solve_rest))
+    throw Error(ErrorCode::InvalidArgument,
+                "--rigid, --max-influences and --solve-rest work inside the refinement; do not turn it off");
+
   FitResult result;
   result.warnings = describe_degenerate(animation);
   if (H > 3 * P + 1)
@@ -131,7 +136,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
 
   auto t = std::chrono::steady_clock::now();
   // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the coarse vertices only.
-  const std::vector<int> coarse = coarse_vertices(n, options.closest_flat.subsample_vertices);
+  const std::vector<int> coarse = coarse_vertices(n, options.closest_flat.subsample_vertices, H);
   const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   result.seconds_vertex_transforms = seconds_since(t);
   relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms});
@@ -180,6 +185,8 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   }
   result.stopped_early = stop || step2.stopped_early;
 
+  if (!result.rig.weights.allFinite() || !result.rig.transforms.allFinite() || !result.rig.rest.allFinite())
+    throw Error(ErrorCode::Numerical, "the solve produced non-finite values (please report this input)");
   denormalize_transforms(result.rig.transforms, centre, scale);
   if (result.rig.rest.size() > 0) result.rig.rest = (result.rig.rest * scale).rowwise() + centre.transpose();
   result.metrics =

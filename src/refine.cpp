@@ -390,6 +390,9 @@ class Refiner {
       if (changed == 0) break;
       fit_clusters(label, false);
     }
+    // A handle that no cluster fitted still has Step 3's affine transform (or none): make it a rotation too, so
+    // that the rig is rigid whatever weights it gets later.
+    project_to_rotations();
     // Hard weights: each vertex fully on its handle (the weight step that follows spreads them).
     coords_.setZero();
     for (int i = 0; i < n_; ++i) coords_(label[i], i) = 1.0;

@@ -258,7 +258,7 @@ TEST_F(Cli, AFullDiskIsAnIoErrorAndLeavesNoOutput) {
 }
 
 TEST_F(Cli, CtrlCStopsTheFitAndLeavesNoOutput) {
-  ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 8 --poses 40 --rings 200").code, 0);
+  ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 8 --poses 40 --rings 1000 --noise 1e-3").code, 0);
   const fs::path out = dir_ / "rig";
   const pid_t child = fork();
   ASSERT_GE(child, 0);
@@ -281,8 +281,8 @@ TEST_F(Cli, CtrlCStopsTheFitAndLeavesNoOutput) {
 TEST_F(Cli, OutputFilesAreBitIdenticalAcrossRunsAndThreadCounts) {
   ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 4 --poses 6 --rings 80").code, 0);  // > 2 blocks of 256
   auto fit_to = [&](const fs::path& out, int threads) {
-    return run("fit -q --threads " + std::to_string(threads) + " --rest " + q(dir_ / "big/rest.obj") + " -H 4 -K 3 -o " +
-               q(out) + " " + q(dir_ / "big/poses"))
+    return run("fit -q --threads " + std::to_string(threads) + " --rest " + q(dir_ / "big/rest.obj") +
+               " -H 4 -K 3 -o " + q(out) + " " + q(dir_ / "big/poses"))
         .code;
   };
   ASSERT_EQ(fit_to(dir_ / "a", 1), 0);

@@ -272,3 +272,19 @@ TEST(Refine, SameResultForOneAndTwoThreads) {
   EXPECT_EQ(one.rig.transforms, two.rig.transforms);
   EXPECT_EQ(one.rig.rest, two.rig.rest);
 }
+
+TEST(Refine, RigidRigIsRigidEvenForHandlesWithoutWeight) {
+  // Found by fuzz_fit: a handle that no vertex uses kept Step 3's (here: zero) transform, which is not a rotation.
+  const SyntheticAnimation s = tube(3, 0.1, 1e-3);
+  Rig start = unrefined_rig(s.animation, 3);
+  start.weights.conservativeResize(Eigen::NoChange, 4);
+  start.weights.col(3).setZero();
+  start.transforms.conservativeResize(Eigen::NoChange, 4);
+  start.transforms.col(3).setZero();
+  for (int passes : {1, 2}) {
+    RefineOptions o;
+    o.rigid = true;
+    o.max_iterations = passes;
+    expect_rigid(refine_rig(s.animation, start, o).rig);
+  }
+}

@@ -57,8 +57,8 @@ struct ClosestFlatResult {
 };
 
 /// The vertices of the coarse phase (see ClosestFlatOptions::subsample_vertices): `count` evenly spaced indices, or
-/// none if it does not apply (count = 0 or N ≤ 2·count).
-std::vector<int> coarse_vertices(int num_vertices, int count);
+/// none if it does not apply (count = 0, N ≤ 2·count, or count < 20·H: too few to determine the flat).
+std::vector<int> coarse_vertices(int num_vertices, int count, int handles);
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
