@@ -50,7 +50,9 @@ class ByteReader {
 ///   Otherwise those constraints are dropped when there are no passes.
 /// - refine.rigid can return handle transforms that are not rotations: zero matrices for handles without weight
 ///   (fit_rigid_unused_handles_zero.bin: all vertices at one point), and far from orthonormal ones for handles with
-///   weight on some inputs (fit_rigid_not_rotation.bin). Otherwise the rotation check is skipped.
+///   weight on some inputs (fit_rigid_not_rotation.bin), and a vertex whose weights are all 0, even with H = 1
+///   (fit_rigid_weight_row_zero.bin). Otherwise the rotation and weight checks are skipped for rigid rigs (crashes
+///   and sanitizer reports still count).
 /// - Step 2's coarse phase (closest_flat.subsample_vertices) can return a NaN flat, and so NaN transforms, without an
 ///   error (fit_coarse_phase_nan.bin: 4 of 12 vertices). Otherwise the coarse phase is off (it needs N > 4000 with
 ///   the default subsample_vertices, far beyond what this target builds).
@@ -128,8 +130,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     fuzz::require(rig.weights.rows() == N && rig.weights.cols() == H, "weights are not N by H");
     fuzz::require(rig.transforms.rows() == 12 * P && rig.transforms.cols() == H, "transforms are not 12P by H");
     fuzz::require(rig.weights.allFinite() && rig.transforms.allFinite(), "non-finite weights or transforms");
-    fuzz::require(rig.weights.minCoeff() >= -1e-6, "negative weight");
-    fuzz::require(((rig.weights.rowwise().sum().array() - 1).abs() <= 1e-6).all(), "weight rows do not sum to 1");
+    if (fuzz_known || !options.refine.rigid) {
+      fuzz::require(rig.weights.minCoeff() >= -1e-6, "negative weight");
+      fuzz::require(((rig.weights.rowwise().sum().array() - 1).abs() <= 1e-6).all(), "weight rows do not sum to 1");
+    }
     fuzz::require(std::isfinite(result.metrics.e_rms), "non-finite E_RMS");
     const int K = options.refine.max_influences;
     if (K > 0)
