@@ -3,13 +3,13 @@
 ///
 /// Layout of the input (missing bytes read as 0):
 ///   byte 0  H = 1 + b % 4                 byte 1  P = 1 + b % 3            byte 2  N = 1 + b % 20
-///   byte 3  flags: 1 normal_weight 0, 2 weight_by_min_singular (only with HYPERSKIN_FUZZ_KNOWN=1, see below),
+///   byte 3  flags: 1 normal_weight 0, 2 weight_by_min_singular,
 ///           4 no extrapolation, 8 start_fraction 0.5,
 ///           16 poses are rest + small offsets (else free), 32 raw face indices (may be out of range),
 ///           64 no column normalisation, 128 one coordinate becomes NaN or infinite
 ///   byte 4  F = b % (2N + 1) triangles (0: a point cloud)
 ///   byte 5  refinement: bits 0-1 passes 0, 1, 2 or 4; 4 rigid; 8 solve_rest; bits 4-5 max_influences 0..3;
-///           64 smoothness 1; 128 Step 2's coarse phase on 4 vertices when N > 8 (only with HYPERSKIN_FUZZ_KNOWN=1)
+///           64 smoothness 1; 128 Step 2's coarse phase on 4 vertices
 ///   then    3F face indices (b % N, or the signed byte itself with flag 32),
 ///           3N rest coordinates and 3NP pose coordinates (signed byte / 16, or rest + signed byte / 256 with
 ///           flag 16); with flag 128 a final byte picks which coordinate becomes non-finite.
@@ -18,8 +18,6 @@
 
 #include <Eigen/Dense>
 #include <cmath>
-#include <cstdlib>
-#include <cstring>
 #include <limits>
 
 #include "fuzz_util.h"
@@ -39,31 +37,15 @@ class ByteReader {
   std::size_t pos_ = 0;
 };
 
-/// Inputs and checks that reach the known open findings, which scripts/fuzz.sh would otherwise report on most runs.
-/// They are decoded and checked as they are only when HYPERSKIN_FUZZ_KNOWN=1 is in the environment. One reproducer
-/// each is in fuzz/known/ (HYPERSKIN_FUZZ_KNOWN=1 build-fuzz/fuzz/fuzz_fit fuzz/known/FILE):
-/// - weight_by_min_singular on an animation whose vertices all coincide (every σ_min is 0) gives NaN weights and
-///   transforms instead of an error (fit_weighted_coincident_nan.bin). Otherwise the flag is ignored.
-/// - refine.max_iterations = 0 with rigid, max_influences or solve_rest: fit skips the refinement, so the constraint
-///   is silently not applied (RefineOptions says they must be off; refine_rig rejects it, fit never calls it;
-///   fit_refine_off_rigid_ignored.bin).
-///   Otherwise those constraints are dropped when there are no passes.
-/// - refine.rigid can return handle transforms that are not rotations: zero matrices for handles without weight
-///   (fit_rigid_unused_handles_zero.bin: all vertices at one point), and far from orthonormal ones for handles with
-///   weight on some inputs (fit_rigid_not_rotation.bin), and a vertex whose weights are all 0, even with H = 1
-///   (fit_rigid_weight_row_zero.bin). Otherwise the rotation and weight checks are skipped for rigid rigs (crashes
-///   and sanitizer reports still count).
-/// - Step 2's coarse phase (closest_flat.subsample_vertices) can return a NaN flat, and so NaN transforms, without an
-///   error (fit_coarse_phase_nan.bin: 4 of 12 vertices). Otherwise the coarse phase is off (it needs N > 4000 with
-///   the default subsample_vertices, far beyond what this target builds).
-bool fuzz_known = false;
+// Earlier findings, all fixed, are in the seed corpus as regression inputs (fuzz/corpus/fit/found_*.bin):
+// NaN weights when every vertex coincides with weight_by_min_singular; --rigid/-K/--solve-rest silently dropped with
+// 0 refinement passes (now an error); rigid rigs with non-rotation transforms for unused handles; a NaN flat from
+// Step 2's coarse phase; a vertex whose weights were all 0 after a nearly singular weight QP.
 
 }  // namespace
 
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
   omp_set_num_threads(1);  // tiny problems: threads only add overhead (results do not depend on the count)
-  const char* known = std::getenv("HYPERSKIN_FUZZ_KNOWN");
-  fuzz_known = known != nullptr && std::strcmp(known, "1") == 0;
   return 0;
 }
 
@@ -101,14 +83,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   FitOptions options;
   options.handles = H;
   options.vertex_transforms.normal_weight = (flags & 1) ? 0.0 : 1.0;
-  options.closest_flat.weight_by_min_singular = fuzz_known && (flags & 2) != 0;
+  options.closest_flat.weight_by_min_singular = (flags & 2) != 0;
   options.closest_flat.extrapolate = (flags & 4) == 0;
   options.closest_flat.start_fraction = (flags & 8) ? 0.5 : 0.0;
   options.closest_flat.normalize_columns = (flags & 64) == 0;
   options.closest_flat.start_trial_iterations = 2;
   options.closest_flat.max_iterations = 8;
   options.closest_flat.tolerance_window = 2;
-  options.closest_flat.subsample_vertices = (fuzz_known && (refine_flags & 128)) ? 4 : 0;
+  options.closest_flat.subsample_vertices = (refine_flags & 128) ? 4 : 0;
   options.simplex.max_sweeps = 3;
   options.simplex.joint_steps = 3;
   constexpr int kPasses[4] = {0, 1, 2, 4};
@@ -118,10 +100,6 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   options.refine.max_influences = (refine_flags >> 4) & 3;
   options.refine.smoothness = (refine_flags & 64) ? 1.0 : 0.0;
   options.refine.cluster_rounds = 2;
-  if (!fuzz_known && options.refine.max_iterations == 0) {
-    options.refine.rigid = options.refine.solve_rest = false;
-    options.refine.max_influences = 0;
-  }
 
   fuzz::expect_only_hyperskin_errors([&] {
     const FitResult result = fit(animation, options);
@@ -130,15 +108,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     fuzz::require(rig.weights.rows() == N && rig.weights.cols() == H, "weights are not N by H");
     fuzz::require(rig.transforms.rows() == 12 * P && rig.transforms.cols() == H, "transforms are not 12P by H");
     fuzz::require(rig.weights.allFinite() && rig.transforms.allFinite(), "non-finite weights or transforms");
-    if (fuzz_known || !options.refine.rigid) {
-      fuzz::require(rig.weights.minCoeff() >= -1e-6, "negative weight");
-      fuzz::require(((rig.weights.rowwise().sum().array() - 1).abs() <= 1e-6).all(), "weight rows do not sum to 1");
-    }
+    fuzz::require(rig.weights.minCoeff() >= -1e-6, "negative weight");
+    fuzz::require(((rig.weights.rowwise().sum().array() - 1).abs() <= 1e-6).all(), "weight rows do not sum to 1");
     fuzz::require(std::isfinite(result.metrics.e_rms), "non-finite E_RMS");
     const int K = options.refine.max_influences;
     if (K > 0)
       fuzz::require(((rig.weights.array() > 0).cast<int>().rowwise().sum() <= K).all(), "more than K influences");
-    if (fuzz_known && options.refine.rigid) {
+    if (options.refine.rigid) {
       // Every handle's linear part a rotation: orthonormal with determinant +1.
       for (int p = 0; p < P; ++p)
         for (int j = 0; j < H; ++j) {

@@ -176,6 +176,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     result.seconds_refine = seconds_since(t);
     result.refine_iterations = refined.iterations;
     for (double h : refined.history) result.refine_history.push_back(e_rms(h));
+    for (double h : refined.placement_history) result.refine_placement_history.push_back(e_rms(h));
     const double refined_e_rms =
         compare_animations(unit.rest, unit.poses, skin(refined.rig.rest_or(unit.rest), refined.rig)).e_rms;
     // The plain refinement cannot make the error worse; guard against rounding all the same.

@@ -49,18 +49,24 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   for (int iteration = 0; iteration < max_iterations && !free.empty(); ++iteration) {
     // The equality-constrained minimiser on the free set: y = Q_F⁻¹(ℓ_F − λ1) with 1ᵀy = 1.
     const int m = static_cast<int>(free.size());
-    qf.resize(m, m);
-    rhs.resize(m, 2);
-    for (int a = 0; a < m; ++a) {
-      for (int b = 0; b < m; ++b) qf(a, b) = q(free[a], free[b]);
-      rhs(a, 0) = l(free[a]);
-      rhs(a, 1) = 1.0;
+    double lambda;
+    if (m == 1) {  // the constraint alone fixes the single free weight (a solve would only add rounding)
+      y.setOnes(1);
+      lambda = l(free[0]) - q(free[0], free[0]);
+    } else {
+      qf.resize(m, m);
+      rhs.resize(m, 2);
+      for (int a = 0; a < m; ++a) {
+        for (int b = 0; b < m; ++b) qf(a, b) = q(free[a], free[b]);
+        rhs(a, 0) = l(free[a]);
+        rhs(a, 1) = 1.0;
+      }
+      qf.diagonal().array() += 1e-12 * qf.trace() / m + 1e-300;
+      Eigen::LLT<Eigen::MatrixXd> llt(qf);
+      llt.solveInPlace(rhs);
+      lambda = (rhs.col(0).sum() - 1.0) / rhs.col(1).sum();
+      y = rhs.col(0) - lambda * rhs.col(1);
     }
-    qf.diagonal().array() += 1e-12 * qf.trace() / m + 1e-300;
-    Eigen::LLT<Eigen::MatrixXd> llt(qf);
-    llt.solveInPlace(rhs);
-    const double lambda = (rhs.col(0).sum() - 1.0) / rhs.col(1).sum();
-    y = rhs.col(0) - lambda * rhs.col(1);
     if (y.minCoeff() >= 0) {
       for (int a = 0; a < m; ++a) w(free[a]) = y(a);
       // Optimal unless some zero weight has a negative multiplier ν_j = (Qw − ℓ)_j + λ: release the most negative.
@@ -101,10 +107,11 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
       free.swap(kept);
     }
   }
+  // Rounding in a nearly singular Q_F can drive every weight to zero (found by fuzz_fit): that is not feasible.
   const double total = w.sum();
   if (total > 0) w /= total;
   const double value = qp_value(q, l, w);
-  if (!(value <= start_value) || !w.allFinite() || w.minCoeff() < 0) {
+  if (!(total > 0) || !(value <= start_value) || !w.allFinite() || w.minCoeff() < 0) {
     w = start;
     return start_value;
   }
@@ -438,56 +445,58 @@ class Refiner {
   /// Rigid transforms given the weights: handle by handle, the rotation + translation minimising the error with the
   /// other handles fixed (weighted Procrustes), independently for every pose.
   void rigid_transforms() {
+    // Every handle's vertices and their weights, contiguous, and its moments M_j = Σ_i w_i² v̄_i v̄_iᵀ (4 by 4); all
+    // shared by the poses.
     std::vector<std::vector<int>> users(H_);
+    std::vector<std::vector<double>> user_weights(H_);
+    std::vector<Eigen::Matrix4d> moments(H_, Eigen::Matrix4d::Zero());
     for (int i = 0; i < n_; ++i)
       for (int j = 0; j < H_; ++j)
-        if (coords_(j, i) > 0) users[j].push_back(i);
+        if (coords_(j, i) > 0) {
+          const double w = coords_(j, i);
+          users[j].push_back(i);
+          user_weights[j].push_back(w);
+          moments[j].noalias() += (w * w) * vbar_.col(i) * vbar_.col(i).transpose();
+        }
     detail::parallel_blocks(P_, 1, [&](int p, int) {
-      // rec: the current reconstruction of pose p (3 by N).
-      Eigen::MatrixXd rec = Eigen::MatrixXd::Zero(3, n_);
+      // target: pose p's positions, rec: its current reconstruction (both 3 by N, contiguous).
+      const Eigen::Matrix3Xd target = poses_.middleRows(3 * p, 3);
+      Eigen::Matrix3Xd rec = Eigen::Matrix3Xd::Zero(3, n_);
       auto transform = [&](int j) {
         Eigen::Matrix<double, 3, 4> t;
         for (int k = 0; k < 3; ++k)
           for (int c = 0; c < 4; ++c) t(k, c) = transforms_(12 * p + 4 * k + c, j);
         return t;
       };
-      // Applies w · T to vertex i's rest position and adds it to rec.
-      auto add = [&](int i, double w, const Eigen::Matrix<double, 3, 4>& t) {
-        for (int k = 0; k < 3; ++k)
-          rec(k, i) += w * (t(k, 0) * vbar_(0, i) + t(k, 1) * vbar_(1, i) + t(k, 2) * vbar_(2, i) + t(k, 3));
+      // Adds w_i · t v̄_i to rec for every vertex of handle j.
+      auto add = [&](int j, const Eigen::Matrix<double, 3, 4>& t) {
+        for (size_t u = 0; u < users[j].size(); ++u) {
+          const int i = users[j][u];
+          rec.col(i).noalias() += user_weights[j][u] * (t * vbar_.col(i));
+        }
       };
-      for (int j = 0; j < H_; ++j) {
-        const Eigen::Matrix<double, 3, 4> t = transform(j);
-        for (int i : users[j]) add(i, coords_(j, i), t);
-      }
+      for (int j = 0; j < H_; ++j) add(j, transform(j));
       for (int j = 0; j < H_; ++j) {
         if (users[j].empty()) continue;
         const Eigen::Matrix<double, 3, 4> old = transform(j);
-        // The residual r_i that handle j should explain, weighted by w = W(i,j):
-        // min Σ w² |R x_i + t − r_i / w|²; the sums below avoid the division.
-        double sw2 = 0;
-        Eigen::Vector3d swx = Eigen::Vector3d::Zero(), swr = Eigen::Vector3d::Zero();
-        Eigen::Matrix3d swrx = Eigen::Matrix3d::Zero();
-        for (int i : users[j]) {
-          const double w = coords_(j, i);
-          const Eigen::Vector3d x = vbar_.col(i).head<3>();
-          Eigen::Vector3d r;
-          for (int k = 0; k < 3; ++k)
-            r(k) = poses_(3 * p + k, i) - rec(k, i) +
-                   w * (old(k, 0) * x(0) + old(k, 1) * x(1) + old(k, 2) * x(2) + old(k, 3));
-          sw2 += w * w;
-          swx += w * w * x;
-          swr += w * r;
-          swrx += w * r * x.transpose();
+        // Handle j should explain r_i = v'_i − rec_i + w_i T_j v̄_i, weighted by w_i = W(i,j):
+        // min Σ w_i² |R x_i + t − r_i / w_i|². Its sums Σ w_i r_i v̄_iᵀ = S + T_j M_j, with S = Σ w_i (v'_i − rec_i)
+        // v̄_iᵀ, and Σ w_i² v̄_i v̄_iᵀ = M_j.
+        Eigen::Matrix<double, 3, 4> sums = Eigen::Matrix<double, 3, 4>::Zero();
+        for (size_t u = 0; u < users[j].size(); ++u) {
+          const int i = users[j][u];
+          sums.noalias() += (user_weights[j][u] * (target.col(i) - rec.col(i))) * vbar_.col(i).transpose();
         }
-        const Eigen::Vector3d xbar = swx / sw2, rbar = swr / sw2;
-        const Eigen::Matrix3d cross = swrx - sw2 * rbar * xbar.transpose();
+        sums.noalias() += old * moments[j];
+        const Eigen::Matrix4d& m = moments[j];
+        const double sw2 = m(3, 3);
+        const Eigen::Vector3d xbar = m.block<3, 1>(0, 3) / sw2, rbar = sums.col(3) / sw2;
+        const Eigen::Matrix3d cross = sums.leftCols<3>() - sw2 * rbar * xbar.transpose();
         const Eigen::Matrix3d rot = nearest_rotation(cross);
         Eigen::Matrix<double, 3, 4> next;
         next.leftCols<3>() = rot;
         next.col(3) = rbar - rot * xbar;
-        const Eigen::Matrix<double, 3, 4> change = next - old;
-        for (int i : users[j]) add(i, coords_(j, i), change);
+        add(j, next - old);
         for (int k = 0; k < 3; ++k)
           for (int c = 0; c < 4; ++c) transforms_(12 * p + 4 * k + c, j) = next(k, c);
       }
@@ -562,6 +571,27 @@ class Refiner {
     });
   }
 
+  /// Moves the state from `before` (an earlier state of the same problem) past the current one: x ← before +
+  /// step·(x − before), then back onto the constraints: rotations (rigid), and every vertex's weights ≥ 0 on its
+  /// current support, rescaled to sum to 1 (a vertex whose extrapolated weights vanish keeps its current ones).
+  void extrapolate_from(const Refiner& before, double step) {
+    transforms_ = before.transforms_ + step * (transforms_ - before.transforms_);
+    if (options_.rigid) project_to_rotations();
+    detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
+      Eigen::VectorXd x(H_);
+      for (int i = b; i < e; ++i) {
+        for (int j = 0; j < H_; ++j)
+          x(j) = coords_(j, i) > 0 ? std::max(0.0, before.coords_(j, i) + step * (coords_(j, i) - before.coords_(j, i)))
+                                   : 0.0;
+        const double total = x.sum();
+        if (total > 0 && std::isfinite(total)) coords_.col(i) = x / total;
+      }
+    });
+    if (options_.solve_rest) vbar_ = before.vbar_ + step * (vbar_ - before.vbar_);
+  }
+
+  void set_max_influences(int k) { options_.max_influences = k; }
+
   Rig rig(bool with_rest) const {
     Rig r;
     r.weights = coords_.transpose();
@@ -626,59 +656,99 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
 
   const auto started = std::chrono::steady_clock::now();
   auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(); };
-  auto refiner = std::make_unique<Refiner>(animation, start, options);
+  const int K = options.max_influences;
+  const bool limited = K > 0 && K < H;
+  // With a limit K, the handles are first placed without it (see RefineOptions::max_influences).
+  RefineOptions unlimited = options;
+  unlimited.max_influences = 0;
+  auto refiner = std::make_unique<Refiner>(animation, start, limited ? unlimited : options);
   RefineResult result;
   bool stop = false;
   auto report = [&](const std::string& message, int iteration) {
     if (progress && !progress(Progress{"refine", message, iteration, refiner->e_rms(), seconds()})) stop = true;
   };
 
-  // The start: the given rig projected onto the constraints (rotations, K influences).
+  // The start: with rigid, the given rig made rigid.
   if (options.rigid) {
     // Three starts, keep the best: rigid motions of clusters (good when Step 3's corners are far from rigid, as on
     // real data) seeded by the largest weights or spread over the trajectories, and the nearest rotations of Step 3's
     // own transforms (exact when the animation is rigid and Step 3 found the true simplex).
-    auto polar = std::make_unique<Refiner>(animation, start, options);
+    auto polar = std::make_unique<Refiner>(*refiner);
     polar->project_to_rotations();
     polar->rigid_transforms();
     polar->weights();
-    auto spread = std::make_unique<Refiner>(animation, start, options);
+    auto spread = std::make_unique<Refiner>(*refiner);
     spread->rigid_start(options.cluster_rounds, false);
     spread->weights();
     refiner->rigid_start(options.cluster_rounds, true);
     refiner->weights();
     if (spread->objective() < refiner->objective()) refiner = std::move(spread);
     if (polar->objective() < refiner->objective()) refiner = std::move(polar);
-  } else if (options.max_influences > 0 && options.max_influences < H) {
-    refiner->weights();
   }
-  double current = refiner->objective();
-  result.history.push_back(current);
-  report("start", 0);
-  Rig best = refiner->rig(options.solve_rest);
 
-  for (int it = 1; it <= options.max_iterations && !stop; ++it) {
-    if (options.rigid)
-      refiner->rigid_transforms();
-    else
-      refiner->affine_transforms();
-    refiner->weights();
-    if (options.solve_rest) refiner->rest_positions();
-    const double next = refiner->objective();
-    result.iterations = it;
-    if (!(next <= current)) {  // rounding can make a converged pass a hair worse: keep the better rig
-      result.history.push_back(current);
-      break;
+  // Passes until convergence, `budget` of them at most, each one also tried extrapolated: the state moved on along
+  // the pass's own change, x + step·(x_pass − x), kept when its objective is lower than the pass's (as in Step 2;
+  // measured on horse-gallop H=30 rigid K=4 after 50 passes: 1.165 against 1.172 without). Returns the passes run.
+  double step = 1.2;
+  auto run_passes = [&](int budget, std::vector<double>& history, bool extrapolate, const char* name, int first) {
+    double current = refiner->objective();
+    history.push_back(current);
+    int passes = 0;
+    for (int it = 1; it <= budget && !stop; ++it) {
+      auto before = std::make_unique<Refiner>(*refiner);
+      if (options.rigid)
+        refiner->rigid_transforms();
+      else
+        refiner->affine_transforms();
+      refiner->weights();
+      if (options.solve_rest) refiner->rest_positions();
+      double next = refiner->objective();
+      if (extrapolate) {
+        auto longer = std::make_unique<Refiner>(*refiner);
+        longer->extrapolate_from(*before, step);
+        const double tried = longer->objective();
+        if (tried < next) {
+          refiner = std::move(longer);
+          next = tried;
+          step = std::min(step * 1.5, 8.0);
+        } else {
+          step = std::max(step / 2, 1.05);
+        }
+      }
+      passes = it;
+      if (!(next <= current)) {  // rounding can make a converged pass a hair worse: keep the better state
+        refiner = std::move(before);
+        break;
+      }
+      history.push_back(next);
+      report(std::string(name) + std::to_string(first + it), first + it);
+      const bool converged = current - next <= options.relative_tolerance * next;
+      current = next;
+      if (converged) break;
     }
-    result.history.push_back(next);
-    best = refiner->rig(options.solve_rest);
-    report("pass " + std::to_string(it), it);
-    const bool converged = current - next <= options.relative_tolerance * next;
-    current = next;
-    if (converged) break;
+    return passes;
+  };
+  report("start", 0);
+  int passes = 0;
+  if (limited) {
+    passes = run_passes(options.max_iterations / 2, result.placement_history, false, "placing the handles: pass ", 0);
+    // Then the limit, from the better of two starts: the current transforms, and rigid motions re-fitted to the
+    // clusters of the vertices' largest weights. Measured on horse-gallop H=30 K=4: rigid, after 20 placement passes,
+    // E_RMS 2.27 against 2.49 at the start and 1.23 after 30 more passes; affine (whose dense transforms are Step 3's
+    // extrapolated corners), 1.10 against 3.0 after 100 passes.
+    auto kept = std::make_unique<Refiner>(*refiner);
+    kept->set_max_influences(K);
+    kept->weights();
+    refiner->set_max_influences(K);
+    refiner->rigid_start(0, true);
+    refiner->weights();
+    if (kept->objective() <= refiner->objective()) refiner = std::move(kept);
+    report("at most " + std::to_string(K) + " influences", passes);
   }
+  passes += run_passes(options.max_iterations - passes, result.history, true, "pass ", passes);
+  result.iterations = passes;
   result.stopped_early = stop;
-  result.rig = std::move(best);
+  result.rig = refiner->rig(options.solve_rest);
   return result;
 }
 

@@ -104,6 +104,8 @@ TEST(Refine, MaxInfluencesIsRespectedExactlyAndPassesAreMonotone) {
     EXPECT_LE(max_nonzeros(r.rig.weights), K) << "K = " << K;
     expect_valid_weights(r.rig.weights);
     expect_monotone(r.history);
+    expect_monotone(r.placement_history);  // the first passes place the handles without the limit
+    EXPECT_EQ(r.iterations, static_cast<int>(r.history.size() + r.placement_history.size()) - 2);
   }
 }
 
@@ -141,6 +143,8 @@ TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
   const RefineResult r = refine_rig(s.animation, start, o);
   expect_rigid(r.rig);
   expect_monotone(r.history);
+  expect_monotone(r.placement_history);
+  EXPECT_EQ(r.placement_history.size(), 6u);  // half of the passes, and the start
   EXPECT_LE(max_nonzeros(r.rig.weights), 2);
 }
 
@@ -243,6 +247,7 @@ TEST(Refine, RealDataPassesAreMonotoneAndMeetTheRigidTarget) {
   o.refine.max_influences = 4;
   const FitResult r = fit(a, o);
   expect_monotone(r.refine_history);
+  expect_monotone(r.refine_placement_history);
   expect_rigid(r.rig);
   EXPECT_LE(max_nonzeros(r.rig.weights), 4);
   EXPECT_LE(r.metrics.e_rms, 6.0);  // the target for pcow H=18 --rigid --max-influences 4
@@ -287,4 +292,24 @@ TEST(Refine, RigidRigIsRigidEvenForHandlesWithoutWeight) {
     o.max_iterations = passes;
     expect_rigid(refine_rig(s.animation, start, o).rig);
   }
+}
+
+TEST(Refine, WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint) {
+  // Found by fuzz_fit: two vertices, both poses collapsed to the origin, one handle, --rigid. The weight QP of the
+  // vertex at the origin is singular, and rounding in its solve set that vertex's only weight to 0.
+  Animation a;
+  a.rest = Eigen::MatrixXd::Zero(2, 3);
+  a.rest(0, 0) = 0.75;
+  a.poses = Eigen::MatrixXd::Zero(6, 2);
+  FitOptions o;
+  o.handles = 1;
+  o.vertex_transforms.normal_weight = 0;
+  o.closest_flat.extrapolate = false;
+  o.refine.rigid = true;
+  o.refine.max_iterations = 4;
+  const FitResult r = fit(a, o);
+  ASSERT_EQ(r.rig.weights.rows(), 2);
+  EXPECT_DOUBLE_EQ(r.rig.weights(0, 0), 1.0);
+  EXPECT_DOUBLE_EQ(r.rig.weights(1, 0), 1.0);
+  expect_rigid(r.rig);
 }

@@ -35,6 +35,8 @@ struct FitResult {
   /// E_RMS-equivalent of the refinement objective: entry 0 at its start (after projecting onto the constraints),
   /// then after each pass (with smoothness it includes the smoothness term).
   std::vector<double> refine_history;
+  /// The same for the passes that first placed the handles without the influence limit (with max_influences).
+  std::vector<double> refine_placement_history;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };
