@@ -83,6 +83,9 @@ class StagedDirectory {
  public:
   StagedDirectory(const std::string& target, bool force, const std::vector<std::string>& inputs) : target_(target) {
     if (target_.empty()) throw Error(ErrorCode::InvalidArgument, "--out: no output directory given");
+    // "rig/" names the directory rig: without this its parent would be rig itself, and the staging directory would
+    // go inside the target, which commit() then cannot rename.
+    while (!target_.has_filename() && target_.has_relative_path()) target_ = target_.parent_path();
     std::error_code ec;
     if (fs::exists(target_, ec)) {
       if (!fs::is_directory(target_, ec))
@@ -100,16 +103,26 @@ class StagedDirectory {
         throw Error(ErrorCode::InvalidArgument, "--out " + target + ": would overwrite the input " + in);
     }
     fs::path parent = fs::absolute(target_).parent_path();
+    // The parent directories that do not exist yet are created now, and removed again if no output is committed.
+    for (fs::path p = parent; !p.empty() && !fs::exists(p, ec) && !ec; p = p.parent_path()) {
+      created_parent_ = p;
+      if (p == p.root_path()) break;
+    }
     fs::create_directories(parent, ec);
     staging_ = parent / ("." + fs::absolute(target_).filename().string() + ".partial-" + std::to_string(getpid()));
     fs::remove_all(staging_, ec);
-    if (!fs::create_directory(staging_, ec))
+    if (!fs::create_directory(staging_, ec)) {
+      const std::string why = ec.message();
+      remove_created_parents();
       throw Error(ErrorCode::Io,
-                  "--out " + target + ": cannot create a directory in " + parent.string() + " (" + ec.message() + ")");
+                  "--out " + target + ": cannot create a directory in " + parent.string() + " (" + why + ")");
+    }
   }
   ~StagedDirectory() {
     std::error_code ec;
-    if (!committed_) fs::remove_all(staging_, ec);
+    if (committed_) return;
+    fs::remove_all(staging_, ec);
+    remove_created_parents();
   }
   StagedDirectory(const StagedDirectory&) = delete;
   StagedDirectory& operator=(const StagedDirectory&) = delete;
@@ -143,7 +156,16 @@ class StagedDirectory {
   }
 
  private:
+  /// Removes the parent directories that the constructor created, from the innermost up, while they are empty.
+  void remove_created_parents() const {
+    if (created_parent_.empty()) return;
+    std::error_code ec;
+    for (fs::path p = staging_.parent_path(); fs::remove(p, ec) && p != created_parent_; p = p.parent_path()) {
+    }
+  }
+
   fs::path target_, staging_;
+  fs::path created_parent_;  ///< the outermost parent directory created by the constructor; empty if none
   bool committed_ = false;
 };
 
@@ -248,6 +270,10 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     FitOptions options = args.options;
     if (args.no_refine) options.refine.max_iterations = 0;
     const RefineOptions& refine = options.refine;
+    // Checked here too (fit() checks it after reading the input), so that no other message about H comes first.
+    if (options.handles < 1)
+      throw Error(ErrorCode::InvalidArgument,
+                  "--handles must be at least 1 (got " + std::to_string(options.handles) + ")");
     if (args.no_refine && (refine.rigid || refine.max_influences > 0 || refine.solve_rest || refine.smoothness > 0))
       throw Error(ErrorCode::InvalidArgument,
                   "--rigid, --max-influences, --smooth and --solve-rest are part of the refinement; drop --no-refine");
@@ -377,7 +403,8 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                        {"max_influences", o.refine.max_influences},
                        {"rigid", o.refine.rigid},
                        {"solved_rest", rig.rest.size() > 0},
-                       {"objective_history", result.refine_history}}},
+                       {"objective_history", result.refine_history},
+                       {"placement_objective_history", result.refine_placement_history}}},
                      {"stopped_early", result.stopped_early},
                      {"warnings", result.warnings},
                      {"metrics", metrics_json(result.metrics, rig, n, P)}};

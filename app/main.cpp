@@ -1,6 +1,7 @@
 // hyperskin: inverse linear blend skinning from mesh animations (the command-line front end).
 // Parses arguments and hands over to commands.cpp; every default shown in --help comes from the options structs.
 #include <CLI/CLI.hpp>
+#include <algorithm>
 
 #include "commands.h"
 
@@ -14,6 +15,12 @@ int main(int argc, char** argv) {
                "mesh animation by linear blend skinning.\n\n"
                "Exit codes: 0 ok, 2 bad option, 3 bad input file, 4 cannot read/write, 5 solver failure, 130 Ctrl-C."};
   cli.require_subcommand(1);
+  // Errors in the arguments look like every other error: one line, naming the option (README, "Exit codes").
+  cli.failure_message([](const CLI::App*, const CLI::Error& e) {
+    std::string what = e.what();
+    std::replace(what.begin(), what.end(), '\n', ' ');
+    return "hyperskin: error: " + what + " (see --help)\n";
+  });
   CommonArgs common;
   // Every command takes these, so that each command's --help lists them.
   auto add_common = [&](CLI::App* cmd) {

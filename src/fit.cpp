@@ -1,4 +1,5 @@
 #include <hyperskin/fit.h>
+#include <hyperskin/refine.h>
 #include <hyperskin/skinning.h>
 
 #include <Eigen/SVD>
@@ -28,16 +29,35 @@ void denormalize_transforms(Eigen::MatrixXd& transforms, const Eigen::Vector3d& 
 }
 
 /// Warnings about legal but degenerate animations: the fit still runs, but the user should know.
-std::vector<std::string> describe_degenerate(const Animation& a) {
+/// handles: H (a rigid-body animation needs only one).
+std::vector<std::string> describe_degenerate(const Animation& a, int handles) {
   std::vector<std::string> out;
   const int n = a.num_vertices(), P = a.num_poses();
-  const double diag = (a.rest.colwise().maxCoeff() - a.rest.colwise().minCoeff()).norm();
+  // stableNorm: a bounding box beyond 1e154 would overflow the squares of a plain norm.
+  const double diag = (a.rest.colwise().maxCoeff() - a.rest.colwise().minCoeff()).stableNorm();
   const double tiny = 1e-9 * (diag > 0 ? diag : 1.0);
   if (P == 1) out.push_back("only 1 pose: the rig is fitted to that pose alone and may not generalise");
   bool moves = false;
   for (int p = 0; p < P && !moves; ++p)
     moves = ((a.poses.middleRows(3 * p, 3) - a.rest.transpose()).cwiseAbs().maxCoeff() > tiny);
   if (!moves) out.push_back("no pose differs from the rest pose (a static animation): one handle is enough");
+  // A rigid-body animation: in every pose, one rotation + translation of the whole rest pose (Procrustes) reproduces
+  // every vertex to 1e-5 of the diagonal (what 6 significant digits in an OBJ file allow).
+  if (moves && handles > 1 && n >= 3 && diag > 0) {
+    bool rigid = true;
+    const Eigen::Vector3d rest_mean = a.rest.colwise().mean().transpose();
+    const Eigen::Matrix3Xd x = (a.rest.transpose().colwise() - rest_mean) / diag;
+    for (int p = 0; p < P && rigid; ++p) {
+      const Eigen::Vector3d mean = a.poses.middleRows(3 * p, 3).rowwise().mean();
+      const Eigen::Matrix3Xd y = (a.poses.middleRows(3 * p, 3).colwise() - mean) / diag;
+      const Eigen::Matrix3d rot = nearest_rotation(y * x.transpose());
+      rigid = (rot * x - y).colwise().norm().maxCoeff() <= 1e-5;
+    }
+    if (rigid)
+      out.push_back(
+          "every pose is one rigid motion of the rest pose (a rigid-body animation): one handle is enough "
+          "(--handles 1)");
+  }
   // Shape of the rest pose: the singular values of the centred positions.
   if (n >= 3 && diag > 0) {
     const Eigen::MatrixXd centred = a.rest.rowwise() - a.rest.colwise().mean();
@@ -112,7 +132,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
                 "--rigid, --max-influences and --solve-rest work inside the refinement; do not turn it off");
 
   FitResult result;
-  result.warnings = describe_degenerate(animation);
+  result.warnings = describe_degenerate(animation, H);
   if (H > 3 * P + 1)
     result.warnings.push_back("--handles " + std::to_string(H) + " is more than the " + std::to_string(3 * P + 1) +
                               " handles that " + std::to_string(P) + " poses can tell apart (3P + 1); the extra " +
@@ -127,7 +147,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   // Normalise: centre on the rest bounding box, unit diagonal.
   const Eigen::Vector3d lo = animation.rest.colwise().minCoeff(), hi = animation.rest.colwise().maxCoeff();
   const Eigen::Vector3d centre = (lo + hi) / 2;
-  const double diag = (hi - lo).norm();
+  const double diag = (hi - lo).stableNorm();
   const double scale = diag > 0 ? diag : 1.0;
   Animation unit;
   unit.rest = (animation.rest.rowwise() - centre.transpose()) / scale;

@@ -12,7 +12,8 @@ function(hyperskin_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test refine_test cli_test)
+foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test refine_test cli_test
+    cli_input_test)
   hyperskin_test(${t})
 endforeach()
 

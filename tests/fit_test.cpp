@@ -225,6 +225,11 @@ TEST_F(DegenerateFit, RigidBodyAnimationNeedsOneHandle) {
   const FitResult r = run(a, 1);
   EXPECT_LT(r.metrics.e_rms, 1e-6);
   EXPECT_TRUE(r.warnings.empty()) << r.warnings.front();  // a legal, well-posed animation: nothing to warn about
+  // With more handles the fit is as good, and a warning says that one would do.
+  const FitResult three = run(a, 3);
+  EXPECT_LT(three.metrics.e_rms, 1e-4);
+  ASSERT_EQ(three.warnings.size(), 1u);
+  EXPECT_NE(three.warnings[0].find("one handle is enough (--handles 1)"), std::string::npos) << three.warnings[0];
 }
 
 TEST_F(DegenerateFit, ManyDisconnectedPieces) {

@@ -89,6 +89,14 @@ TEST(ReadObj, CrlfCommentsTabsAndOtherStatements) {
   EXPECT_EQ(mesh.faces.row(1), Eigen::RowVector3i(2, 1, 0));
 }
 
+TEST(ReadObj, AUtf8ByteOrderMarkIsSkipped) {
+  TempDir dir;
+  const ObjMesh mesh = read_text(dir, "\xEF\xBB\xBFv 1 2 3\nv 4 5 6\nv 7 8 9\nf 1 2 3\n");
+  ASSERT_EQ(mesh.vertices.rows(), 3);  // the first vertex is not lost behind the mark
+  EXPECT_EQ(mesh.vertices.row(0), Eigen::RowVector3d(1, 2, 3));
+  EXPECT_EQ(mesh.faces.rows(), 1);
+}
+
 TEST(ReadObj, FacesMayReferToLaterVertices) {
   TempDir dir;
   const ObjMesh mesh = read_text(dir, "f 1 2 3\n" + kTriangle);
@@ -122,6 +130,9 @@ TEST(ReadObj, Errors) {
   check(kTriangle + "f 1 /2 3\n", ErrorCode::InvalidInput, {":4:", "malformed face index"});
   check("", ErrorCode::InvalidInput, {"no vertices"});
   check("# only a comment\nf 1 2 3\n", ErrorCode::InvalidInput, {"no vertices"});
+  check("\n  <!DOCTYPE html>\n<html><body>404 Not Found</body></html>\n", ErrorCode::InvalidInput,
+        {"not an OBJ file (it starts like HTML or XML: '<!DOCTYPE html>')"});
+  check("<?xml version=\"1.0\"?>\r\n<COLLADA/>\r\n", ErrorCode::InvalidInput, {"HTML or XML: '<?xml"});
   check(std::string("v 0 0 0\n\0\x01\x02garbage", 18), ErrorCode::InvalidInput, {"not an OBJ file (binary data)"});
   expect_error([&] { read_obj(dir.file("missing.obj")); }, ErrorCode::Io, {dir.file("missing.obj")});
   expect_error([&] { read_obj(dir.path().string()); }, ErrorCode::Io, {dir.path().string()});

@@ -108,6 +108,8 @@ ObjMesh read_obj(const std::string& path) { return parse_obj(read_whole_file(pat
 ObjMesh parse_obj(std::string_view text, const std::string& path) {
   if (text.find('\0') != std::string_view::npos)
     throw Error(ErrorCode::InvalidInput, path + ": not an OBJ file (binary data)");
+  // A UTF-8 byte order mark (some Windows editors write one) would otherwise hide the first line's keyword.
+  if (text.starts_with("\xEF\xBB\xBF")) text.remove_prefix(3);
 
   std::vector<double> coords;  // x y z per vertex
   std::vector<int> corners;    // 3 per triangle, 0-based
@@ -157,7 +159,16 @@ ObjMesh parse_obj(std::string_view text, const std::string& path) {
     // Everything else (vt, vn, o, g, s, usemtl, mtllib, l, p, ...) carries nothing we use.
   }
 
-  if (num_vertices == 0) throw Error(ErrorCode::InvalidInput, path + ": no vertices");
+  if (num_vertices == 0) {
+    // No OBJ statement starts with '<': a web page or an XML file (an HTML error page saved instead of the mesh).
+    const std::size_t first = text.find_first_not_of(" \t\r\n\v\f");
+    if (first != std::string_view::npos && text[first] == '<') {
+      const std::string_view line = text.substr(first, text.find('\n', first) - first);
+      throw Error(ErrorCode::InvalidInput,
+                  path + ": not an OBJ file (it starts like HTML or XML: " + quoted(detail::trim(line)) + ")");
+    }
+    throw Error(ErrorCode::InvalidInput, path + ": no vertices");
+  }
   for (const ForwardReference& ref : forward_refs) {
     if (ref.index > num_vertices)
       parse_error(path, ref.line,

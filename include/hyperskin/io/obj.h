@@ -17,10 +17,10 @@ struct ObjMesh {
 };
 
 /// Reads an OBJ file. Accepts `v`, `vt`, `vn`, `f` with `a`, `a/b`, `a//c`, `a/b/c` and negative (relative) indices,
-/// polygons (fan-triangulated), comments and CRLF line ends; ignores every other statement.
+/// polygons (fan-triangulated), comments, CRLF line ends and a UTF-8 byte order mark; ignores every other statement.
 /// @throws Error(Io) if the file cannot be read; Error(InvalidInput) naming the file and line for a malformed number,
 ///         a face index out of range or zero, a face with fewer than 3 vertices, NaN/infinite coordinates, a file
-///         with no vertices, or binary data (NUL bytes).
+///         with no vertices (said to be HTML or XML when it starts with '<'), or binary data (NUL bytes).
 ObjMesh read_obj(const std::string& path);
 
 /// Parses the contents of an OBJ file held in memory, as read_obj does (read_obj reads the file and calls this).
