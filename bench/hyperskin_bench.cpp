@@ -1,7 +1,7 @@
 // hyperskin_bench: end-to-end timings (reading the OBJ files included) and errors on the shared datasets, when
 // ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
 //
-//   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--scaling]
+//   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--huge] [--scaling]
 //
 // --scaling adds a table of total time as N, P and H each grow with the others fixed, with the fitted exponent
 // (the slope of log time against log size between the smallest and the largest run).
@@ -48,11 +48,12 @@ int main(int argc, char** argv) {
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
   int repeat = 1, threads = 0;
   std::string only;
-  bool synthetic = false, scaling = false;
+  bool synthetic = false, huge = false, scaling = false;
   cli.add_option("--repeat", repeat, "Runs per workload; the table shows medians")->capture_default_str();
   cli.add_option("--threads", threads, "Threads (0 = all cores)")->capture_default_str();
   cli.add_option("--only", only, "Run only workloads whose name contains this");
   cli.add_flag("--synthetic", synthetic, "Also run the large synthetic workloads");
+  cli.add_flag("--huge", huge, "Also run the huge synthetic workload (200000 x 100 x 40; minutes, several GiB)");
   cli.add_flag("--scaling", scaling, "Also print how the total time grows with N, P and H");
   CLI11_PARSE(cli, argc, argv);
   if (threads > 0) omp_set_num_threads(threads);
@@ -94,6 +95,7 @@ int main(int argc, char** argv) {
     tube("synthetic 42000x48", 700, 60, 48, 25);
     tube("synthetic 10000x175", 250, 40, 175, 40);
   }
+  if (huge) tube("synthetic huge 200000x100", 2000, 100, 100, 40);
 
   std::printf(
       "| workload | N | P | H | read s | step 1 s | step 2 s | step 3 s | refine s | total s | flat iters | "
