@@ -315,3 +315,19 @@ TEST(ReadAnimation, CylinderDataset) {
 }
 
 }  // namespace
+
+TEST(ReadAnimation, APoseWithAnotherFaceCountGivesTheFacesDifferWarning) {
+  // Found by the sanitized CLI test: comparing face lists of different lengths was an Eigen size mismatch.
+  TempDir dir;
+  write_pose(dir.file("rest.obj"), 0.5);
+  Eigen::MatrixXd v(3, 3);
+  v << 1, 0, 0, 2, 2, -1, 3, 4, -2;
+  Eigen::MatrixXi two(2, 3);
+  two << 0, 1, 2, 2, 1, 0;
+  write_obj(dir.file("1.obj"), v, two);
+  std::vector<std::string> warnings;
+  const hyperskin::Animation animation = read_animation(dir.file("rest.obj"), {dir.file("1.obj")}, &warnings);
+  EXPECT_EQ(animation.faces, Eigen::RowVector3i(0, 1, 2));  // the rest pose's
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("faces differ from the rest pose"), std::string::npos) << warnings[0];
+}

@@ -311,7 +311,9 @@ Animation read_animation(const std::string& rest_path, const std::vector<std::st
                                                  " vertices, but the rest pose " + rest_file + " has " +
                                                  std::to_string(num_vertices));
       animation.poses.middleRows(3 * p, 3) = pose.vertices.transpose();
-      other_faces[p] = pose.faces.rows() > 0 && pose.faces != animation.faces;
+      // Compare sizes first: Eigen's != needs equal sizes (a pose with a different face count is simply different).
+      other_faces[p] =
+          pose.faces.rows() > 0 && (pose.faces.rows() != animation.faces.rows() || pose.faces != animation.faces);
       same_as_rest[p] = pose.vertices == animation.rest;
     } catch (...) {
       errors[p] = std::current_exception();
