@@ -17,26 +17,15 @@
 #include <functional>
 #include <sstream>
 
+#include "cli_util.h"
+
 namespace fs = std::filesystem;
 using hyperskin::io::ObjMesh;
 
-#ifndef HYPERSKIN_CLI
-#define HYPERSKIN_CLI ""
-#endif
-
 namespace {
 
-struct RunResult {
-  int code;
-  std::string err;
-};
-
-/// p in single quotes, for the shell.
-std::string q(const fs::path& p) {
-  std::string quoted = "'";
-  quoted += p.string();  // not "'" + p.string() + "'": GCC 12 warns about that (-Wrestrict, GCC bug 105329)
-  return quoted += "'";
-}
+using hyperskin::test::q;
+using hyperskin::test::RunResult;
 
 std::string read_text(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);
@@ -95,11 +84,7 @@ class CliInput : public ::testing::Test {
   }
 
  public:
-  RunResult run(const std::string& args) const {
-    const fs::path err = dir_ / "stderr.txt";
-    const int status = std::system((std::string(HYPERSKIN_CLI) + " " + args + " 2> " + q(err)).c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read_text(err)};
-  }
+  RunResult run(const std::string& args) const { return hyperskin::test::run_cli(args, dir_ / "stderr.txt"); }
 
   fs::path dir() const { return dir_; }
   fs::path rest() const { return dir_ / "anim/rest.obj"; }

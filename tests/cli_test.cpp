@@ -12,18 +12,14 @@
 #include <sstream>
 #include <thread>
 
-namespace fs = std::filesystem;
+#include "cli_util.h"
 
-#ifndef HYPERSKIN_CLI
-#define HYPERSKIN_CLI ""
-#endif
+namespace fs = std::filesystem;
 
 namespace {
 
-struct RunResult {
-  int code;
-  std::string err;
-};
+using hyperskin::test::q;
+using hyperskin::test::RunResult;
 
 class Cli : public ::testing::Test {
  protected:
@@ -38,16 +34,7 @@ class Cli : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
 
-  static std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
-
-  RunResult run(const std::string& args) {
-    const fs::path err = dir_ / "stderr.txt";
-    const int status = std::system((std::string(HYPERSKIN_CLI) + " " + args + " 2> " + q(err)).c_str());
-    std::ifstream f(err);
-    std::stringstream s;
-    s << f.rdbuf();
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, s.str()};
-  }
+  RunResult run(const std::string& args) { return hyperskin::test::run_cli(args, dir_ / "stderr.txt"); }
 
   std::string fit_args(const fs::path& out) {
     return "fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses");
