@@ -688,7 +688,8 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
 
   // Passes until convergence, `budget` of them at most, each one also tried extrapolated: the state moved on along
   // the pass's own change, x + step·(x_pass − x), kept when its objective is lower than the pass's (as in Step 2;
-  // measured on horse-gallop H=30 rigid K=4 after 50 passes: 1.165 against 1.172 without). Returns the passes run.
+  // measured on horse-gallop H=30 rigid K=4 after 50 limited passes: 1.165 against 1.172 without). Returns the passes
+  // run.
   double step = 1.2;
   auto run_passes = [&](int budget, std::vector<double>& history, bool extrapolate, const char* name, int first) {
     double current = refiner->objective();
@@ -718,6 +719,7 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
       passes = it;
       if (!(next <= current)) {  // rounding can make a converged pass a hair worse: keep the better state
         refiner = std::move(before);
+        history.push_back(current);  // one entry per pass, as RefineResult::history promises
         break;
       }
       history.push_back(next);
