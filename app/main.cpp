@@ -87,6 +87,12 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate, "Step 2: plain alternation, no extrapolated steps");
+  fit_cmd
+      ->add_option("--anderson", cf.anderson_depth,
+                   "Step 2: Anderson acceleration over this many past iterations instead of the extrapolation (0 = "
+                   "off; 6 lowers the error on horse-gallop H=30 and cat-poses H=25 but raises it on the cube)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 50));
   fit_cmd->add_flag("!--no-normalize", cf.normalize_columns,
                     "Step 2: do not re-normalise the flat's points after each global step");
   auto& sx = fit.options.simplex;
@@ -103,6 +109,9 @@ int main(int argc, char** argv) {
                    "Step 3: with more than twice this many vertices, start from the simplex of this many (0 = off)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  fit_cmd->add_flag("!--simplex-clp", sx.dense_lp,
+                    "Step 3: solve the row LPs with COIN-OR Clp instead of the built-in dense dual simplex (slower; "
+                    "Clp is also the fallback wherever the dense solver fails)");
   fit_cmd
       ->add_option("--simplex-joint-steps", sx.joint_steps,
                    "Step 3: most joint LP steps over all facets after the sweeps (0 = none)")

@@ -8,6 +8,7 @@
 #include <numeric>
 #include <random>
 
+#include "detail/lane_cholesky.h"
 #include "detail/parallel.h"
 #include "detail/skinning_systems.h"
 
@@ -15,6 +16,7 @@ namespace hyperskin {
 namespace {
 
 constexpr int kBlock = detail::kVertexBlock;
+constexpr int kLanes = detail::kLanes;
 
 /// Top `rank` principal directions (12P by rank, orthonormal columns) of the columns of `data` (12P by n, already
 /// centred), by randomized subspace iteration (Halko, Martinsson, Tropp 2011) with a fixed seed.
@@ -108,47 +110,46 @@ class FlatSolver {
     const int H = h_;
     const detail::VertexSystems systems(flat);
     detail::parallel_blocks(n_, kBlock, [&](int b, int e) {
-      thread_local Eigen::MatrixXd q_all, l_all;  // per-thread buffers, kept from block to block
-      systems.compute(vbar_, poses_, b, e, q_all, l_all);
-      Eigen::MatrixXd q(H, H), qinv(H, H), rhs(H, 2);
-      Eigen::VectorXd l(H), u(H), v(H), z(H);
-      Eigen::LLT<Eigen::MatrixXd> llt(H);
-      Eigen::VectorXd probe(H);  // a fixed start vector for the inverse iteration, not orthogonal to anything special
-      for (int k = 0; k < H; ++k) probe(k) = 1.0 + 0.5 * std::sin(1.7 * k + 0.3);
-      probe.normalize();
-      for (int i = b; i < e; ++i) {
-        q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(i - b).data(), H, H);
-        l = l_all.col(i - b);
-        // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex
-        // that the flat cannot tell apart) solvable; it picks the minimum-norm-like answer there.
-        const double ridge = 1e-12 * q.trace() / H + 1e-300;
-        q.diagonal().array() += ridge;
-        llt.compute(q);
+      // Per-thread buffers, kept from block to block; vertex index innermost (see lane_cholesky.h).
+      thread_local Eigen::MatrixXd products, l;
+      const int count = e - b, rows = (count + kLanes - 1) / kLanes * kLanes;  // padded to whole groups of lanes
+      systems.lane_inputs(vbar_, poses_, b, e, rows, products, l);
+      // One group of kLanes vertices at a time, each group's systems contiguous (see lane_cholesky.h).
+      Eigen::Matrix<double, kLanes, Eigen::Dynamic> q(kLanes, H * H), u(kLanes, H), v(kLanes, H), probe;
+      Eigen::Array<double, kLanes, 1> ridge;
+      for (int g = 0; g < rows; g += kLanes) {
+        systems.lane_matrices(products, g, q.data());
+        // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex that
+        // the flat cannot tell apart) solvable; it picks the minimum-norm-like answer there.
+        ridge.setZero();
+        for (int k = 0; k < H; ++k) ridge += q.col(k * H + k).array();
+        ridge = 1e-12 * ridge / H + 1e-300;
+        for (int k = 0; k < H; ++k) q.col(k * H + k).array() += ridge;
+        u = l.middleRows(g, kLanes);  // becomes Q⁻¹ℓ
+        v.setOnes();                   // becomes Q⁻¹1
+        detail::lane_cholesky(H, kLanes, q.data(), ridge.data());
+        detail::lane_solve2(H, kLanes, q.data(), u.data(), v.data());
+        const int n = std::min(kLanes, count - g);  // real (not padding) lanes
         if (weighted) {
           // ω_i = λ_min(Q_i) by power iteration on Q_i⁻¹ (a weight needs no more precision, and a full eigenvalue
-          // solve per vertex would cost more than the rest of the iteration).
-          qinv.setIdentity();
-          llt.matrixL().solveInPlace(qinv);
-          llt.matrixU().solveInPlace(qinv);
-          u = probe;
-          for (int it = 0; it < 8; ++it) {
-            v.noalias() = qinv * u;
-            u = v / v.norm();
+          // solve per vertex would cost more than the rest of the iteration). A fixed start vector, not orthogonal
+          // to anything special.
+          probe.resize(kLanes, H);
+          for (int k = 0; k < H; ++k) probe.col(k).setConstant(1.0 + 0.5 * std::sin(1.7 * k + 0.3));
+          for (int it = 0; it <= 8; ++it) {
+            probe.array().colwise() /= probe.rowwise().norm().array();
+            detail::lane_solve2(H, kLanes, q.data(), probe.data(), probe.data());
           }
-          v.noalias() = qinv * u;
-          omega(i) = std::max(1.0 / v.norm() - ridge, 0.0);
+          omega.segment(b + g, n) =
+              (probe.rowwise().norm().array().inverse() - ridge).cwiseMax(0.0).head(n).matrix();
         }
-        // u = Q⁻¹ℓ and v = Q⁻¹1 in one two-column solve.
-        rhs.col(0) = l;
-        rhs.col(1).setOnes();
-        llt.solveInPlace(rhs);
-        u = rhs.col(0);
-        v = rhs.col(1);
-        const double lambda = (u.sum() - 1.0) / v.sum();
-        z = u - lambda * v;
-        coords.col(i) = z;
+        const Eigen::Array<double, kLanes, 1> lambda = (u.rowwise().sum().array() - 1.0) / v.rowwise().sum().array();
+        u -= lambda.matrix().asDiagonal() * v;  // z, one row per vertex
+        coords.middleCols(b + g, n) = u.topRows(n).transpose();
         // f = zᵀQz − 2ℓᵀz + |v'|², where (Q + εI) z = ℓ − λ1 and 1ᵀz = 1 give zᵀQz = ℓᵀz − λ − ε|z|².
-        errors(i) = std::max(target_norms_(i) - l.dot(z) - lambda - ridge * z.squaredNorm(), 0.0);
+        const Eigen::Array<double, kLanes, 1> f = -(l.middleRows(g, kLanes).array() * u.array()).rowwise().sum() -
+                                                  lambda - ridge * u.rowwise().squaredNorm().array();
+        errors.segment(b + g, n) = (target_norms_.segment(b + g, n).array() + f.head(n)).cwiseMax(0.0).matrix();
       }
     });
   }
@@ -157,6 +158,49 @@ class FlatSolver {
   int n_, rows_, h_;              // N, 3P, H
   Eigen::MatrixXd vbar_;          // 4 by N homogeneous rest positions
   Eigen::VectorXd target_norms_;  // N: |v'_i|²
+};
+
+/// Anderson acceleration (type II; Walker and Ni 2011) of the fixed-point map x ↦ g(x), here one global step plus
+/// normalisation. From the last `depth` pairs (x_k, g(x_k)) it proposes g_k − ΔG θ with θ minimising
+/// |f_k − ΔF θ| (f = g(x) − x); the caller keeps the proposal only if it lowers the energy (Peng et al. 2018).
+class Anderson {
+ public:
+  explicit Anderson(int depth) : depth_(depth) {}
+
+  /// The accelerated point after x ↦ g, or an empty matrix while there is no history yet.
+  Eigen::MatrixXd propose(const Eigen::MatrixXd& x, const Eigen::MatrixXd& g) {
+    const Eigen::Map<const Eigen::VectorXd> gv(g.data(), g.size());
+    Eigen::VectorXd f = gv - Eigen::Map<const Eigen::VectorXd>(x.data(), x.size());
+    if (last_g_.size() == gv.size()) {
+      dg_.push_back(gv - last_g_);
+      df_.push_back(f - last_f_);
+      if (static_cast<int>(dg_.size()) > depth_) dg_.erase(dg_.begin()), df_.erase(df_.begin());
+    }
+    last_g_ = gv;
+    last_f_ = f;
+    if (dg_.empty()) return {};
+    const int m = static_cast<int>(df_.size());
+    Eigen::MatrixXd normal(m, m);
+    Eigen::VectorXd rhs(m);
+    for (int a = 0; a < m; ++a) {
+      rhs(a) = df_[a].dot(f);
+      for (int b = 0; b <= a; ++b) normal(a, b) = normal(b, a) = df_[a].dot(df_[b]);
+    }
+    normal.diagonal().array() += 1e-10 * normal.diagonal().maxCoeff() + 1e-300;
+    const Eigen::VectorXd theta = normal.ldlt().solve(rhs);
+    Eigen::VectorXd out = gv;
+    for (int a = 0; a < m; ++a) out -= theta(a) * dg_[a];
+    if (!out.allFinite()) return {};
+    return Eigen::Map<const Eigen::MatrixXd>(out.data(), g.rows(), g.cols());
+  }
+
+  /// Forget the differences (after a rejected proposal); the last pair stays as the start of the new history.
+  void restart() { dg_.clear(), df_.clear(); }
+
+ private:
+  int depth_;
+  std::vector<Eigen::VectorXd> dg_, df_;
+  Eigen::VectorXd last_g_, last_f_;
 };
 
 /// The PCA start from the `count` vertices with the lowest Step-1 residual.
@@ -224,8 +268,21 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
 
   // One iteration: global step, optionally extrapolated, then the local step at the new flat.
   double step = 2.0;
+  Anderson anderson(options.anderson_depth);
   auto iterate = [&](const FlatSolver::State& s, bool weighted) {
     const Eigen::MatrixXd next = solver.global_step(s.coords, s.omega);
+    if (options.anderson_depth > 0) {
+      Eigen::MatrixXd plain = next;
+      if (options.normalize_columns) FlatSolver::normalize(plain);
+      Eigen::MatrixXd accelerated = anderson.propose(s.flat, plain);
+      if (accelerated.size() > 0) {
+        if (options.normalize_columns) FlatSolver::normalize(accelerated);
+        FlatSolver::State tried = solver.evaluate(accelerated, weighted);
+        if (tried.objective < s.objective) return tried;
+        anderson.restart();
+      }
+      return solver.evaluate(plain, weighted);
+    }
     if (options.extrapolate) {
       Eigen::MatrixXd longer = s.flat + step * (next - s.flat);
       if (options.normalize_columns) FlatSolver::normalize(longer);

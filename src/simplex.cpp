@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <functional>
+#include <limits>
 #include <numeric>
 
 namespace hyperskin {
@@ -103,6 +104,171 @@ bool solve_row_lp(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, cons
     if (at_box) {
       radius *= 10;
       for (int k = 0; k < m; ++k) lp.setColumnBounds(k, current(k) - radius, current(k) + radius);
+    }
+  }
+  return false;
+}
+
+/// A dense dual simplex method for the row LPs: maximise cᵀy over y ∈ R^m subject to lo_k ≤ g_kᵀy ≤ hi_k, where the
+/// first m constraints are a box around a feasible point. m is small (H) and the constraints are few (a working set),
+/// so the basis is kept as the explicit inverse of the m by m matrix of its m active constraints: one iteration is
+/// O(m² + m·K) for K constraints, where Clp's general sparse machinery cost about 36 µs per iteration on these LPs
+/// (horse-gallop H=30: 1.3 of Step 3's 1.5 s). Starting from the box, every basis is dual feasible; each iteration
+/// brings in the most violated constraint (dual simplex), so constraints added later keep the basis dual feasible and
+/// the solve continues where it stopped (cutting planes).
+class DenseRowLp {
+ public:
+  /// @param[in] objective  c (m)
+  /// @param[in] centre     the box centre (a feasible point), radius its half-width
+  DenseRowLp(const Eigen::VectorXd& objective, const Eigen::VectorXd& centre, double radius)
+      : m_(static_cast<int>(objective.size())), c_(objective), centre_(centre) {
+    g_.resize(m_, 4 * m_ + 64);
+    for (int k = 0; k < m_; ++k) {
+      Eigen::VectorXd e = Eigen::VectorXd::Unit(m_, k);
+      add(e.data(), centre(k) - radius, centre(k) + radius);
+    }
+    basic_.resize(m_);
+    upper_side_.assign(m_, 0);
+    for (int k = 0; k < m_; ++k) {
+      basic_[k] = k;
+      in_basis_[k] = 1;
+      upper_side_[k] = c_(k) > 0;
+    }
+    refactor();
+  }
+
+  /// Adds the constraint lo ≤ gᵀy ≤ hi (g: m values).
+  void add(const double* g, double lo, double hi) {
+    if (count_ == g_.cols()) g_.conservativeResize(Eigen::NoChange, 2 * g_.cols());
+    g_.col(count_) = Eigen::Map<const Eigen::VectorXd>(g, m_);
+    lo_.push_back(lo);
+    hi_.push_back(hi);
+    norm_.push_back(std::max(g_.col(count_).norm(), 1e-300));
+    in_basis_.push_back(0);
+    ++count_;
+  }
+
+  /// Moves the box (the first m constraints) to half-width `radius` around the centre.
+  void set_radius(double radius) {
+    for (int k = 0; k < m_; ++k) lo_[k] = centre_(k) - radius, hi_[k] = centre_(k) + radius;
+  }
+
+  /// Dual simplex iterations until every constraint holds to `tolerance`. False if it fails (no limiting multiplier:
+  /// the constraints look infeasible, which rounding alone can cause, or too many iterations).
+  bool solve(double tolerance) {
+    for (int iteration = 0; iteration < 20 * m_ + 2 * count_ + 100; ++iteration) {
+      if (++since_refactor_ >= 50) refactor();
+      const Eigen::VectorXd values = g_.leftCols(count_).transpose() * y_;
+      int enter = -1;
+      double worst = tolerance;
+      for (int k = 0; k < count_; ++k) {
+        if (in_basis_[k]) continue;
+        const double v = std::max(lo_[k] - values(k), values(k) - hi_[k]) / norm_[k];
+        if (v > worst) worst = v, enter = k;
+      }
+      if (enter < 0) return true;
+      const bool to_upper = values(enter) > hi_[enter];
+      const double sigma = to_upper ? 1.0 : -1.0;
+      const Eigen::VectorXd alpha = binv_.transpose() * g_.col(enter);  // g_enter = G_Bᵀ α
+      // Ratio test on the multipliers μ_p = ±λ_p ≥ 0 (sign by the bound each basic constraint is at), with Harris's
+      // two passes: the largest pivot among the (nearly) first multipliers to reach zero.
+      auto mu = [&](int p) { return upper_side_[p] ? lambda_(p) : -lambda_(p); };
+      auto rate = [&](int p) { return sigma * alpha(p) * (upper_side_[p] ? 1.0 : -1.0); };
+      const double pivot_tol = 1e-9 * std::max(alpha.cwiseAbs().maxCoeff(), 1.0);
+      double bound = std::numeric_limits<double>::infinity();
+      for (int p = 0; p < m_; ++p)
+        if (rate(p) > pivot_tol) bound = std::min(bound, (std::max(mu(p), 0.0) + 1e-12) / rate(p));
+      if (!std::isfinite(bound)) return false;
+      int leave = -1;
+      for (int p = 0; p < m_; ++p)
+        if (rate(p) > pivot_tol && std::max(mu(p), 0.0) / rate(p) <= bound && (leave < 0 || rate(p) > rate(leave)))
+          leave = p;
+      const double t = std::max(mu(leave), 0.0) / rate(leave);
+      lambda_ -= (sigma * t) * alpha;
+      lambda_(leave) = sigma * t;
+      // G_B with row `leave` replaced by g_enterᵀ: B⁻¹ ← B⁻¹ − B⁻¹e_p (α − e_p)ᵀ / α_p (Sherman–Morrison).
+      const Eigen::VectorXd column = binv_.col(leave);
+      Eigen::VectorXd change = alpha;
+      change(leave) -= 1.0;
+      binv_.noalias() -= column * (change.transpose() / alpha(leave));
+      in_basis_[basic_[leave]] = 0;
+      in_basis_[enter] = 1;
+      basic_[leave] = enter;
+      upper_side_[leave] = to_upper;
+      update_primal();
+    }
+    return false;
+  }
+
+  const Eigen::VectorXd& solution() const { return y_; }
+
+ private:
+  /// B⁻¹ from scratch, and the multipliers and primal point from it (rounding in the updates does not accumulate).
+  void refactor() {
+    Eigen::MatrixXd basis(m_, m_);
+    for (int p = 0; p < m_; ++p) basis.row(p) = g_.col(basic_[p]).transpose();
+    binv_ = basis.partialPivLu().inverse();
+    lambda_ = binv_.transpose() * c_;
+    since_refactor_ = 0;
+    update_primal();
+  }
+  void update_primal() {
+    Eigen::VectorXd bounds(m_);
+    for (int p = 0; p < m_; ++p) bounds(p) = upper_side_[p] ? hi_[basic_[p]] : lo_[basic_[p]];
+    y_ = binv_ * bounds;
+  }
+
+  int m_, count_ = 0, since_refactor_ = 0;
+  Eigen::VectorXd c_, centre_, lambda_, y_;
+  Eigen::MatrixXd g_, binv_;  // constraints (m by capacity, one per column); B⁻¹
+  std::vector<double> lo_, hi_, norm_;
+  std::vector<char> in_basis_, upper_side_;  // per constraint; per basis position: at its upper bound
+  std::vector<int> basic_;                   // the constraint at each basis position
+};
+
+/// The row LP of solve_row_lp with DenseRowLp: same cutting planes, same answer up to ties. False if it fails.
+bool solve_row_lp_dense(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
+                        const Eigen::VectorXd& current, const std::vector<int>& seed, double sense,
+                        Eigen::VectorXd& answer) {
+  const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
+  double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
+  Eigen::VectorXd c = Eigen::VectorXd::Zero(m);
+  c.head(std::min<int>(m, static_cast<int>(objective.size()))) = -sense * objective.head(std::min<int>(m, objective.size()));
+  DenseRowLp lp(c, current, radius);
+  std::vector<char> in_set(n, 0);
+  auto add_rows = [&](const std::vector<int>& points) {
+    bool added = false;
+    for (int i : points) {
+      if (in_set[i]) continue;
+      in_set[i] = 1;
+      lp.add(hom.col(i).data(), 0.0, upper(i));
+      added = true;
+    }
+    return added;
+  };
+  add_rows(seed);
+  const double tolerance = 1e-9;
+  for (int round = 0; round < 200; ++round) {
+    if (!lp.solve(1e-11)) return false;
+    answer = lp.solution();
+    const Eigen::VectorXd values = hom.transpose() * answer;
+    std::vector<std::pair<double, int>> violated;
+    for (int i = 0; i < n; ++i) {
+      const double v = std::max(-values(i), values(i) - upper(i));
+      if (v > tolerance) violated.emplace_back(-v, i);
+    }
+    const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();
+    if (violated.empty() && !at_box) return true;
+    if (!violated.empty()) {
+      const size_t take = std::min<size_t>(violated.size(), std::max(2 * m, 32));
+      std::partial_sort(violated.begin(), violated.begin() + take, violated.end());
+      std::vector<int> add;
+      for (size_t t = 0; t < take; ++t) add.push_back(violated[t].second);
+      if (!add_rows(add) && !at_box) return true;
+    }
+    if (at_box) {
+      radius *= 10;
+      lp.set_radius(radius);
     }
   }
   return false;
@@ -293,7 +459,10 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       // Measured on horse-gallop H=30 this halves the LPs at no loss in volume.
       for (double sense : {-1.0, 1.0}) {
         Eigen::VectorXd answer;
-        if (!solve_row_lp(hom, upper, objective, current, seed, sense, answer)) continue;
+        // The dense solver, with Clp as the fallback should it fail (it has not on the shared datasets).
+        if (!(options.dense_lp && solve_row_lp_dense(hom, upper, objective, current, seed, sense, answer)) &&
+            !solve_row_lp(hom, upper, objective, current, seed, sense, answer))
+          continue;
         const double ratio = std::abs(objective.dot(answer));
         if (ratio > best_ratio * (1 + 1e-12)) best_ratio = ratio, best = answer;
         if (best_ratio > 1.0 + 1e-9) break;

@@ -4,6 +4,8 @@
 #include <hyperskin/synthetic.h>
 #include <hyperskin/vertex_transforms.h>
 
+#include <Eigen/Dense>
+
 using namespace hyperskin;
 
 namespace {
@@ -28,16 +30,18 @@ TEST(ClosestFlat, ExactLbsAnimationGivesAZeroErrorFlat) {
 TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
-  for (bool extrapolate : {false, true}) {
+  for (int variant : {0, 1, 2}) {  // plain, extrapolated, Anderson-accelerated
+    const bool extrapolate = variant == 1;
     ClosestFlatOptions o;
     o.extrapolate = extrapolate;
+    o.anderson_depth = variant == 2 ? 6 : 0;
     o.start_fraction = 0.5;
     o.relative_tolerance = 0;
     o.max_iterations = 40;
     const ClosestFlatResult r = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o);
     ASSERT_EQ(r.history.size(), 40u);
     for (size_t k = 1; k < r.history.size(); ++k)
-      EXPECT_LE(r.history[k], r.history[k - 1] * (1 + 1e-9)) << "iteration " << k << " extrapolate " << extrapolate;
+      EXPECT_LE(r.history[k], r.history[k - 1] * (1 + 1e-9)) << "iteration " << k << " variant " << variant;
   }
 }
 
@@ -53,6 +57,56 @@ TEST(ClosestFlat, ExtrapolationReachesALowerErrorInTheSameIterations) {
   o.extrapolate = true;
   const double fast = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
   EXPECT_LE(fast, plain);
+}
+
+TEST(ClosestFlat, AndersonAccelerationReachesALowerErrorInTheSameIterations) {
+  const SyntheticAnimation s = noisy_tube(2e-3);
+  const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
+  ClosestFlatOptions o;
+  o.start_fraction = 0.5;
+  o.relative_tolerance = 0;
+  o.max_iterations = 15;
+  o.extrapolate = false;
+  const double plain = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
+  o.anderson_depth = 6;
+  const double fast = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
+  EXPECT_LE(fast, plain);
+}
+
+TEST(ClosestFlat, LocalStepMatchesADirectSolveForEveryVertex) {
+  // The batched local step (lane_cholesky.h) against Eigen's LDLT of the KKT system, one vertex at a time, on a
+  // random flat (so that no vertex fits exactly), H = 7 with N not a multiple of the lane count.
+  const SyntheticAnimation s = noisy_tube(2e-3);
+  Animation a;  // all but 5 vertices
+  const int n = s.animation.num_vertices() - 5;
+  a.rest = s.animation.rest.topRows(n);
+  a.poses = s.animation.poses.leftCols(n);
+  const int H = 7, P = a.num_poses();
+  ASSERT_NE(n % 16, 0);
+  Eigen::MatrixXd flat = s.truth.transforms * Eigen::MatrixXd::Random(4, H).cwiseAbs();
+  flat += 0.1 * Eigen::MatrixXd::Random(flat.rows(), H);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(a, flat, coords, errors);
+  double worst_z = 0, worst_f = 0;
+  for (int i = 0; i < n; i += 7) {
+    Eigen::MatrixXd A(3 * P, H);  // A_i = V̄_i W
+    for (int r = 0; r < 3 * P; ++r)
+      for (int j = 0; j < H; ++j)
+        A(r, j) = flat.col(j).segment(4 * r, 3).dot(a.rest.row(i).transpose()) + flat(4 * r + 3, j);
+    Eigen::MatrixXd kkt = Eigen::MatrixXd::Zero(H + 1, H + 1);
+    kkt.topLeftCorner(H, H) = A.transpose() * A;
+    kkt.block(0, H, H, 1).setOnes();
+    kkt.block(H, 0, 1, H).setOnes();
+    Eigen::VectorXd rhs(H + 1);
+    rhs << A.transpose() * a.poses.col(i), 1.0;
+    const Eigen::VectorXd z = kkt.fullPivLu().solve(rhs).head(H);
+    worst_z = std::max(worst_z, (z - coords.col(i)).cwiseAbs().maxCoeff() / std::max(1.0, z.cwiseAbs().maxCoeff()));
+    const double f = (A * z - a.poses.col(i)).squaredNorm();
+    worst_f = std::max(worst_f, std::abs(f - errors(i)) / a.poses.col(i).squaredNorm());
+  }
+  EXPECT_LT(worst_z, 1e-6);
+  EXPECT_LT(worst_f, 1e-9);
 }
 
 TEST(ClosestFlat, ProgressCallbackCanStopTheIteration) {

@@ -41,10 +41,11 @@ double corner_error(const Eigen::MatrixXd& truth, const Eigen::MatrixXd& found) 
 
 }  // namespace
 
-class SimplexRecovery : public ::testing::TestWithParam<int> {};
+/// Parameters: dimension d, and whether the row LPs use the dense solver (true) or Clp (false).
+class SimplexRecovery : public ::testing::TestWithParam<std::tuple<int, bool>> {};
 
 TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
-  const int d = GetParam();
+  const auto [d, dense] = GetParam();
   std::mt19937 rng(d);
   std::normal_distribution<double> gauss;
   Eigen::MatrixXd corners(d, d + 1);
@@ -53,7 +54,9 @@ TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
   Eigen::MatrixXd bary(d + 1, 2000 + d + 1);
   bary << Eigen::MatrixXd::Identity(d + 1, d + 1), sparse_barycentric(2000, d + 1, std::min(d, 3), d + 100);
   const Eigen::MatrixXd points = corners * bary;
-  const SimplexResult r = min_volume_simplex(points);
+  SimplexOptions o;
+  o.dense_lp = dense;
+  const SimplexResult r = min_volume_simplex(points, o);
   EXPECT_LT(corner_error(corners, r.corners), 1e-6);
   EXPECT_GE(r.weights.minCoeff(), 0.0);
   EXPECT_LT((r.weights.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-12);
@@ -61,7 +64,32 @@ TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
   EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9);
 }
 
-INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery, ::testing::Values(1, 2, 3, 5, 9));
+INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery,
+                         ::testing::Combine(::testing::Values(1, 2, 3, 5, 9, 20), ::testing::Bool()));
+
+TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
+  // No pure points and a start far from the answer, in 12 dimensions: with either LP solver the sweeps must enclose
+  // every point and shrink the start (millions of times the true volume) to within 10% of the true volume. (The
+  // cyclic row LPs can stall a little above it, where ties broken differently lead to different stalls: measured
+  // 1.031 × with the dense solver, 1.090 × with Clp.)
+  const int d = 12;
+  std::mt19937 rng(7);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd corners(d, d + 1);
+  for (int k = 0; k < corners.size(); ++k) corners.data()[k] = gauss(rng);
+  const Eigen::MatrixXd points = corners * sparse_barycentric(4000, d + 1, 3, 11);
+  auto volume = [&](const Eigen::MatrixXd& c) { return std::abs((c.rightCols(d).colwise() - c.col(0)).determinant()); };
+  for (bool dense : {true, false}) {
+    SimplexOptions o;
+    o.dense_lp = dense;
+    o.max_sweeps = 20;
+    o.joint_steps = 0;
+    const SimplexResult r = min_volume_simplex(points, o);
+    EXPECT_GE(r.weights.minCoeff(), 0.0) << "dense " << dense;
+    EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9) << "dense " << dense;
+    EXPECT_LE(volume(r.corners), volume(corners) * 1.1) << "dense " << dense;
+  }
+}
 
 TEST(Simplex, ShrinksAnOversizedStartWithoutPurePoints) {
   // No point sits at a corner; points on the facets still determine the simplex. The result must enclose every

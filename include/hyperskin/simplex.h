@@ -8,7 +8,8 @@
 /// the others fixed is a linear program with d + 1 unknowns and one two-sided constraint per point. Each LP runs on a
 /// small working set of the points nearest the facets it moves (cutting planes: a point violated by the LP's answer
 /// joins the set and the LP is re-solved), so the cost grows with N only through O(N·d) feasibility checks.
-/// The LPs are solved with COIN-OR Clp.
+/// The LPs are solved with a dense dual simplex method of our own (they have only H unknowns), with COIN-OR Clp as
+/// the alternative and the fallback.
 
 #include <hyperskin/progress.h>
 #include <hyperskin/types.h>
@@ -36,6 +37,10 @@ struct SimplexOptions {
   /// Coarse to fine: with more than twice this many points, start from the minimum-volume simplex of this many evenly
   /// spaced points (grown to enclose all). 0 = off. Range [0, inf).
   int subsample_points = 2000;
+  /// Solve the row LPs with the built-in dense dual simplex method (m = H unknowns, the basis as an explicit m by m
+  /// inverse). false: COIN-OR Clp, which is also the fallback wherever the dense solver fails. Measured on
+  /// horse-gallop H=30: the same optimal values on all 174 row LPs (to 1e-8), Step 3 in 0.24 s against 1.5 s.
+  bool dense_lp = true;
 };
 
 struct SimplexResult {

@@ -21,6 +21,7 @@ VertexSystems::VertexSystems(const Eigen::MatrixXd& transforms) : h_(static_cast
       const Eigen::MatrixXd g = wa[a].transpose() * wa[b];
       Eigen::Map<Eigen::MatrixXd>(gram_.col(t).data(), H, H) = a == b ? g : Eigen::MatrixXd(g + g.transpose());
     }
+  gram_t_ = gram_.transpose();
   wcat_.resize(rows, 4 * H);
   for (int a = 0; a < 4; ++a) wcat_.middleCols(a * H, H) = wa[a];
 }
@@ -44,6 +45,45 @@ void VertexSystems::compute(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& 
     l = vbar(0, b + i) * projections.block(0, i, H, 1);
     for (int a = 1; a < 4; ++a) l += vbar(a, b + i) * projections.block(a * H, i, H, 1);
   }
+}
+
+void VertexSystems::lane_inputs(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int b, int e, int rows,
+                                Eigen::MatrixXd& products, Eigen::MatrixXd& l_lanes) const {
+  const int H = h_, count = e - b;
+  thread_local Eigen::MatrixXd projections;  // kept from call to call (see compute)
+  projections.resize(count, 4 * H);
+  projections.noalias() = poses.middleCols(b, count).transpose() * wcat_;  // column a·H + j: T^(a)_jᵀ v'_i
+  products.resize(rows, 10);
+  for (int k = 0; k < 10; ++k)
+    products.col(k).head(count) = (vbar.row(pairs_[k].first).segment(b, count).array() *
+                                   vbar.row(pairs_[k].second).segment(b, count).array())
+                                      .transpose();
+  l_lanes.resize(rows, H);
+  for (int j = 0; j < H; ++j) {
+    auto l = l_lanes.col(j).head(count).array();
+    l = vbar.row(0).segment(b, count).transpose().array() * projections.col(j).array();
+    for (int a = 1; a < 4; ++a)
+      l += vbar.row(a).segment(b, count).transpose().array() * projections.col(a * H + j).array();
+  }
+  for (int r = count; r < rows; ++r) products.row(r) = products.row(0), l_lanes.row(r) = l_lanes.row(0);
+}
+
+void VertexSystems::lane_matrices(const Eigen::MatrixXd& products, int first, double* q) const {
+  // Q(r, c) = Σ_t products(·, t) gram(rc, t) on the lower triangle only (lane_cholesky reads no more), as plain loops
+  // over the lanes: a general matrix product would repack gram for every group.
+  double p[10][kLanes];
+  for (int t = 0; t < 10; ++t)
+    for (int l = 0; l < kLanes; ++l) p[t][l] = products(first + l, t);
+  for (int c = 0; c < h_; ++c)
+    for (int r = c; r < h_; ++r) {
+      const double* g = gram_t_.col(c * h_ + r).data();
+      double* out = q + static_cast<long>(c * h_ + r) * kLanes;
+      for (int l = 0; l < kLanes; ++l) {
+        double acc = 0;
+        for (int t = 0; t < 10; ++t) acc += p[t][l] * g[t];
+        out[l] = acc;
+      }
+    }
 }
 
 Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,

@@ -6,6 +6,8 @@
 /// For fixed coefficients it is one linear least-squares problem in T (solve_transforms).
 
 #include <Eigen/Core>
+
+#include "lane_cholesky.h"
 #include <array>
 #include <utility>
 
@@ -29,9 +31,22 @@ class VertexSystems {
   void compute(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int b, int e, Eigen::MatrixXd& q_all,
                Eigen::MatrixXd& l_all) const;
 
+  /// The same systems with the vertex index innermost (the layout of lane_cholesky.h), in two parts: per-vertex
+  /// inputs for vertices b..e−1, then Q for one group of lanes at a time (so that each group's matrices are contiguous).
+  /// @param[in]  rows      ≥ e − b: rows past e − b repeat vertex b (padding to whole groups of lanes)
+  /// @param[out] products  rows by 10: v̄_ia v̄_ib for the 10 pairs a ≤ b
+  /// @param[out] l_lanes   rows by H: row i−b is ℓ_iᵀ
+  void lane_inputs(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int b, int e, int rows,
+                   Eigen::MatrixXd& products, Eigen::MatrixXd& l_lanes) const;
+  /// @param[in]  products  from lane_inputs
+  /// @param[in]  first     the group's first row of products
+  /// @param[out] q         kLanes·H² values: Q of rows first..first+kLanes−1, lane_cholesky.h's layout, stride kLanes
+  void lane_matrices(const Eigen::MatrixXd& products, int first, double* q) const;
+
  private:
   int h_;
   Eigen::MatrixXd gram_;  // H² by 10: column t is the symmetrised T^(a)ᵀT^(b) of pair t = (a ≤ b)
+  Eigen::MatrixXd gram_t_;  // 10 by H²: gram_ transposed (each entry's 10 terms contiguous)
   Eigen::MatrixXd wcat_;  // 3P by 4H: [T^(0) T^(1) T^(2) T^(3)]
   std::array<std::pair<int, int>, 10> pairs_;
 };
