@@ -99,24 +99,45 @@ Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::Matri
     }
   };
   // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ c_i (4H): the normal equations of all 3P rows.
+  // S's block (a, b) is Σ_i ω_i v̄_ia v̄_ib c_i c_iᵀ: 10 symmetric H by H products (lower triangles only) instead of
+  // one 4H by 4H product, a third of the arithmetic. lhs holds them side by side (H by 10H) until the end.
+  static constexpr std::array<std::pair<int, int>, 10> pairs = {
+      {{0, 0}, {0, 1}, {0, 2}, {0, 3}, {1, 1}, {1, 2}, {1, 3}, {2, 2}, {2, 3}, {3, 3}}};
   Sums sums = parallel_block_sum<Sums>(
       n, kVertexBlock,
       [&] {
-        return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows)};
+        return Sums{Eigen::MatrixXd::Zero(H, 10 * H), Eigen::MatrixXd::Zero(m, rows)};
       },
       [&](int b, int e, Sums& out) {
-        thread_local Eigen::MatrixXd k, kw;  // kept across blocks (see VertexSystems::compute)
-        k.resize(m, e - b);
-        kw.resize(m, e - b);
-        for (int i = b; i < e; ++i)
-          for (int a = 0; a < 4; ++a) k.block(a * H, i - b, H, 1) = vbar(a, i) * coords.col(i);
-        if (omega.size() > 0)
-          kw.noalias() = k * omega.segment(b, e - b).asDiagonal();
-        else
-          kw = k;
-        out.lhs.noalias() += kw * k.transpose();
-        out.rhs.noalias() += kw * poses.middleCols(b, e - b).transpose();
+        thread_local Eigen::MatrixXd kw, scaled;  // kept across blocks (see VertexSystems::compute)
+        const int count = e - b;
+        const auto c = coords.middleCols(b, count);
+        kw.resize(m, count);
+        for (int a = 0; a < 4; ++a) {
+          const Eigen::ArrayXd s = omega.size() > 0 ? (omega.segment(b, count).array() *
+                                                       vbar.row(a).segment(b, count).transpose().array())
+                                                          .eval()
+                                                    : vbar.row(a).segment(b, count).transpose().array().eval();
+          kw.middleRows(a * H, H) = c * s.matrix().asDiagonal();
+        }
+        for (int t = 0; t < 10; ++t) {
+          const auto [a, bb] = pairs[t];
+          // ω_i v̄_ia v̄_ib c_i = (ω_i v̄_ia c_i) v̄_ib
+          scaled = kw.middleRows(a * H, H) * vbar.row(bb).segment(b, count).transpose().asDiagonal();
+          out.lhs.middleCols(t * H, H).triangularView<Eigen::Lower>() += scaled * c.transpose();
+        }
+        out.rhs.noalias() += kw * poses.middleCols(b, count).transpose();
       });
+  {  // the 4H by 4H matrix from its 10 lower-triangular blocks
+    Eigen::MatrixXd full(m, m);
+    for (int t = 0; t < 10; ++t) {
+      const auto [a, bb] = pairs[t];
+      const Eigen::MatrixXd block = sums.lhs.middleCols(t * H, H).selfadjointView<Eigen::Lower>();
+      full.block(a * H, bb * H, H, H) = block;
+      full.block(bb * H, a * H, H, H) = block.transpose();
+    }
+    sums.lhs = std::move(full);
+  }
   const double ridge = 1e-13 * sums.lhs.trace() / m + 1e-300;
   sums.lhs.diagonal().array() += ridge;
   const Eigen::MatrixXd x = sums.lhs.llt().solve(sums.rhs);  // 4H by 3P
