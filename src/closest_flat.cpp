@@ -10,6 +10,7 @@
 
 #include "detail/lane_cholesky.h"
 #include "detail/parallel.h"
+#include "detail/sampling.h"
 #include "detail/skinning_systems.h"
 
 namespace hyperskin {
@@ -17,6 +18,9 @@ namespace {
 
 constexpr int kBlock = detail::kVertexBlock;
 constexpr int kLanes = detail::kLanes;
+/// Coarse to fine: each coarse level has 1/kCoarseRatio of the vertices of the level above it (and at least
+/// ClosestFlatOptions::subsample_vertices), so a huge mesh goes through several levels (200 000 → 20 000 → 2000).
+constexpr int kCoarseRatio = 10;
 
 /// Top `rank` principal directions (12P by rank, orthonormal columns) of the columns of `data` (12P by n, already
 /// centred), by randomized subspace iteration (Halko, Martinsson, Tropp 2011) with a fixed seed.
@@ -231,9 +235,8 @@ std::vector<int> coarse_vertices(int num_vertices, int count, int handles) {
   std::vector<int> picked;
   // The coarse subset must determine the flat: many more vertices than handles.
   if (count <= 0 || num_vertices <= 2 * count || count < 20 * handles) return picked;
-  picked.resize(count);
-  for (int k = 0; k < count; ++k) picked[k] = static_cast<int>((static_cast<long long>(k) * num_vertices) / count);
-  return picked;
+  count = std::max(count, num_vertices / kCoarseRatio);  // a level has at most kCoarseRatio times the next one's
+  return detail::stratified_sample(num_vertices, count);
 }
 
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
@@ -301,7 +304,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   FlatSolver::State best;
   double best_fraction = 0;
   if (!picked.empty()) {
-    // Coarse to fine: converge on evenly spaced vertices first (the flat depends on the shape of the whole cloud of
+    // Coarse to fine: converge on a spread subset of the vertices first (the flat depends on the shape of the whole cloud of
     // transforms, which a few thousand vertices already show), then finish on all of them from there.
     const int coarse_count = static_cast<int>(picked.size());
     Animation sub;
@@ -315,8 +318,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
       sub_transforms.col(k) = vertex_transforms.col(coarse_only ? k : picked[k]);
       sub_errors(k) = vertex_errors(coarse_only ? k : picked[k]);
     }
-    ClosestFlatOptions coarse_options = options;
-    coarse_options.subsample_vertices = 0;
+    ClosestFlatOptions coarse_options = options;  // the coarse level has its own coarse level if it is large enough
     auto coarse_progress = [&](const Progress& event) {
       Progress e = event;
       e.message = "coarse (" + std::to_string(coarse_count) + " vertices) " + e.message;

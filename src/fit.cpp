@@ -185,7 +185,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   {
     Rig unrefined = result.rig;
     denormalize_transforms(unrefined.transforms, centre, scale);
-    result.unrefined_metrics = compare_animations(animation.rest, animation.poses, skin(animation.rest, unrefined));
+    result.unrefined_metrics = compare_to_rig(animation.rest, animation.poses, unrefined);
   }
   relay(Progress{"simplex", "simplex found", sweeps, result.unrefined_metrics.e_rms, result.seconds_simplex});
 
@@ -198,7 +198,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     for (double h : refined.history) result.refine_history.push_back(e_rms(h));
     for (double h : refined.placement_history) result.refine_placement_history.push_back(e_rms(h));
     const double refined_e_rms =
-        compare_animations(unit.rest, unit.poses, skin(refined.rig.rest_or(unit.rest), refined.rig)).e_rms;
+        compare_to_rig(unit.rest, unit.poses, refined.rig).e_rms;
     // The plain refinement cannot make the error worse; guard against rounding all the same.
     const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
     if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) result.rig = std::move(refined.rig);
@@ -210,8 +210,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     throw Error(ErrorCode::Numerical, "the solve produced non-finite values (please report this input)");
   denormalize_transforms(result.rig.transforms, centre, scale);
   if (result.rig.rest.size() > 0) result.rig.rest = (result.rig.rest * scale).rowwise() + centre.transpose();
-  result.metrics =
-      compare_animations(animation.rest, animation.poses, skin(result.rig.rest_or(animation.rest), result.rig));
+  result.metrics = compare_to_rig(animation.rest, animation.poses, result.rig);
   return result;
 }
 

@@ -1,34 +1,81 @@
 #include <hyperskin/metrics.h>
 
+#include <algorithm>
 #include <cmath>
 
+#include "detail/parallel.h"
+#include "detail/skinning_systems.h"
+
 namespace hyperskin {
+
+namespace {
+
+/// The metrics of `poses` against a reconstruction that reconstruct(b, e) returns one block of vertices at a time
+/// (3P by e − b), so that the whole reconstruction never has to exist at once. Blocks and the order of their partial
+/// sums are fixed (detail/parallel.h): the result does not depend on the thread count.
+template <class Reconstruct>
+Metrics block_metrics(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, Reconstruct&& reconstruct) {
+  const int n = static_cast<int>(poses.cols()), P = static_cast<int>(poses.rows() / 3);
+  Metrics m;
+  // Distances are measured in diagonals before they are squared, so that coordinates beyond 1e154 (or below 1e-154)
+  // neither overflow nor underflow; stableNorm for the same reason.
+  m.diagonal = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).stableNorm();
+  const double d = m.diagonal > 0 ? m.diagonal : 1.0;
+  const Eigen::VectorXd centroids = poses.rowwise().mean();  // 3P: every pose's centroid
+  struct Sums {
+    double squared = 0, spread = 0, distance_sum = 0, max_distance = 0;  // in diagonals
+    Sums& operator+=(const Sums& o) {
+      squared += o.squared, spread += o.spread, distance_sum += o.distance_sum;
+      max_distance = std::max(max_distance, o.max_distance);
+      return *this;
+    }
+  };
+  const Sums sums = detail::parallel_block_sum<Sums>(
+      n, detail::kVertexBlock, [] { return Sums{}; },
+      [&](int b, int e, Sums& out) {
+        const Eigen::MatrixXd rebuilt = reconstruct(b, e);
+        for (int p = 0; p < P; ++p) {
+          const auto a = poses.block(3 * p, b, 3, e - b);
+          out.spread += ((a.colwise() - centroids.segment<3>(3 * p)) / d).squaredNorm();
+          const Eigen::RowVectorXd dist = ((a - rebuilt.middleRows(3 * p, 3)) / d).colwise().norm();
+          out.squared += dist.squaredNorm();
+          out.distance_sum += dist.sum();
+          out.max_distance = std::max(out.max_distance, dist.maxCoeff());
+        }
+      });
+  m.e_rms = 1000.0 * std::sqrt(sums.squared / (3.0 * n * P)) * 2.0;
+  m.kg_error = sums.spread > 0 ? 100.0 * std::sqrt(sums.squared / sums.spread) : 0.0;
+  m.mean_distance = sums.distance_sum / (static_cast<double>(n) * P);
+  m.max_distance = sums.max_distance;
+  return m;
+}
+
+}  // namespace
 
 Metrics compare_animations(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
                            const Eigen::MatrixXd& reconstructed) {
   const int n = static_cast<int>(poses.cols()), P = static_cast<int>(poses.rows() / 3);
   if (reconstructed.rows() != poses.rows() || reconstructed.cols() != n || rest.rows() != n || n == 0 || P == 0)
     throw Error(ErrorCode::InvalidArgument, "compare_animations: the two animations have different sizes");
-  Metrics m;
-  // Distances are measured in diagonals before they are squared, so that coordinates beyond 1e154 (or below 1e-154)
-  // neither overflow nor underflow; stableNorm for the same reason.
-  m.diagonal = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).stableNorm();
-  const double d = m.diagonal > 0 ? m.diagonal : 1.0;
-  double squared = 0, spread = 0, distance_sum = 0;  // in diagonals
-  for (int p = 0; p < P; ++p) {
-    const auto a = poses.middleRows(3 * p, 3);
-    const auto b = reconstructed.middleRows(3 * p, 3);
-    const Eigen::Vector3d centroid = a.rowwise().mean();
-    spread += ((a.colwise() - centroid) / d).squaredNorm();
-    const Eigen::RowVectorXd dist = ((a - b) / d).colwise().norm();
-    squared += dist.squaredNorm();
-    distance_sum += dist.sum();
-    m.max_distance = std::max(m.max_distance, dist.maxCoeff());
-  }
-  m.e_rms = 1000.0 * std::sqrt(squared / (3.0 * n * P)) * 2.0;
-  m.kg_error = spread > 0 ? 100.0 * std::sqrt(squared / spread) : 0.0;
-  m.mean_distance = distance_sum / (static_cast<double>(n) * P);
-  return m;
+  return block_metrics(rest, poses, [&](int b, int e) { return Eigen::MatrixXd(reconstructed.middleCols(b, e - b)); });
+}
+
+Metrics compare_to_rig(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, const Rig& rig) {
+  const int n = static_cast<int>(poses.cols()), P = static_cast<int>(poses.rows() / 3);
+  const Eigen::MatrixXd& skin_rest = rig.rest_or(rest);
+  if (rest.rows() != n || n == 0 || P == 0 || rig.num_poses() != P || rig.weights.rows() != n ||
+      skin_rest.rows() != n || skin_rest.cols() != 3 || rig.transforms.cols() != rig.weights.cols())
+    throw Error(ErrorCode::InvalidArgument, "compare_to_rig: the animation and the rig have different sizes");
+  return block_metrics(rest, poses, [&](int b, int e) {
+    // As skin(): blend the 12P vectors of the block's vertices, then apply each vertex's blended 3x4 per pose.
+    const Eigen::MatrixXd blended = rig.transforms * rig.weights.middleRows(b, e - b).transpose();  // 12P by block
+    Eigen::MatrixXd out(3 * P, e - b);
+    for (int i = b; i < e; ++i) {
+      const Eigen::Vector4d v(skin_rest(i, 0), skin_rest(i, 1), skin_rest(i, 2), 1.0);
+      for (int r = 0; r < 3 * P; ++r) out(r, i - b) = blended.block<4, 1>(4 * r, i - b).dot(v);
+    }
+    return out;
+  });
 }
 
 WeightStats weight_stats(const Eigen::MatrixXd& weights) {

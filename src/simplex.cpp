@@ -10,6 +10,8 @@
 #include <limits>
 #include <numeric>
 
+#include "detail/sampling.h"
+
 namespace hyperskin {
 namespace {
 
@@ -402,13 +404,14 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
 
   Eigen::MatrixXd x;
   if (options.subsample_points > 0 && n > 2 * options.subsample_points) {
-    // Coarse to fine: the minimum-volume simplex of evenly spaced points, grown to enclose them all, is a far better
+    // Coarse to fine: the minimum-volume simplex of a spread subset of the points, grown to enclose them all, is a far better
     // start than the extreme points' simplex (whose first sweep dominated the cost: 2.5 of 4.9 s on horse-gallop).
-    const int m = options.subsample_points;
+    // max(subsample_points, N/10) points, which have a coarse level of their own by the same rule.
+    const int m = std::max(options.subsample_points, n / 10);
     Eigen::MatrixXd sub(d, m);
-    for (int k = 0; k < m; ++k) sub.col(k) = points.col(static_cast<int>((static_cast<long long>(k) * n) / m));
+    const std::vector<int> picked = detail::stratified_sample(n, m);
+    for (int k = 0; k < m; ++k) sub.col(k) = points.col(picked[k]);
     SimplexOptions coarse = options;
-    coarse.subsample_points = 0;
     coarse.joint_steps = 0;
     auto relabel = [&](const Progress& event) {
       if (!progress) return true;
@@ -436,8 +439,12 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
     if (sweep > 0) x.row(d).swap(x.row(sweep % (d + 1)));
     for (int j = 0; j < d; ++j) {
       // Row j of X moves facet j; the last facet (row d = e − Σ other rows) moves with it.
-      const Eigen::MatrixXd w = x * hom;  // (d+1) by N
-      const Eigen::VectorXd upper = (w.row(j) + w.row(d)).transpose();
+      // Barycentric coordinates j and d of every point (only these two rows of X·hom are needed: O(N·d), not
+      // O(N·d²), which mattered at 200 000 points).
+      Eigen::MatrixXd w(2, n);
+      w.row(0).noalias() = x.row(j) * hom;
+      w.row(1).noalias() = x.row(d) * hom;
+      const Eigen::VectorXd upper = (w.row(0) + w.row(1)).transpose();
       // With c = column j of B⁻¹ (B = X's leading d by d block), det B_new / det B = cᵀ y_new; the current row gives 1.
       const Eigen::MatrixXd b_inv = x.topLeftCorner(d, d).inverse();
       Eigen::VectorXd objective = Eigen::VectorXd::Zero(d + 1);
@@ -445,7 +452,7 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       // Working set: the points closest to facet j and to the last facet.
       const int take = std::min(n, options.working_set);
       std::vector<int> seed;
-      for (int row : {j, d}) {
+      for (int row : {0, 1}) {
         std::vector<int> idx(n);
         std::iota(idx.begin(), idx.end(), 0);
         std::partial_sort(idx.begin(), idx.begin() + take, idx.end(),

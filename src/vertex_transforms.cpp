@@ -59,15 +59,19 @@ std::vector<std::vector<int>> nearest_neighbors(const Eigen::MatrixXd& points, c
 }
 
 /// Area-weighted unit vertex normals of the mesh with positions given as 3 rows of `positions` (3 by N) starting at
-/// `row`; 0 for vertices in no face or with a degenerate neighbourhood. Returns 3 by N.
-Eigen::Matrix3Xd vertex_normals(const Eigen::MatrixXd& positions, int row, const Eigen::MatrixXi& faces) {
-  Eigen::Matrix3Xd normals = Eigen::Matrix3Xd::Zero(3, positions.cols());
+/// `row`; 0 for vertices in no face or with a degenerate neighbourhood. Only the vertices with slot[i] ≥ 0 are kept:
+/// column slot[i] of the 3 by `count` result (so that a coarse Step 1 does not hold every pose's normals).
+Eigen::Matrix3Xd vertex_normals(const Eigen::MatrixXd& positions, int row, const Eigen::MatrixXi& faces,
+                                const std::vector<int>& slot, int count) {
+  Eigen::Matrix3Xd normals = Eigen::Matrix3Xd::Zero(3, count);
   for (int f = 0; f < faces.rows(); ++f) {
+    if (slot[faces(f, 0)] < 0 && slot[faces(f, 1)] < 0 && slot[faces(f, 2)] < 0) continue;
     const Eigen::Vector3d a = positions.block<3, 1>(row, faces(f, 0));
     const Eigen::Vector3d b = positions.block<3, 1>(row, faces(f, 1));
     const Eigen::Vector3d c = positions.block<3, 1>(row, faces(f, 2));
     const Eigen::Vector3d n = (b - a).cross(c - a);  // twice the area times the unit normal
-    for (int k = 0; k < 3; ++k) normals.col(faces(f, k)) += n;
+    for (int k = 0; k < 3; ++k)
+      if (slot[faces(f, k)] >= 0) normals.col(slot[faces(f, k)]) += n;
   }
   for (int i = 0; i < normals.cols(); ++i) {
     const double len = normals.col(i).norm();
@@ -125,21 +129,25 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
   const Neighborhoods rings = mesh_neighborhoods(rest, animation.faces, options.isolated_neighbors);
   const double diag = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).norm();
 
-  // Normals of the rest pose and of every deformed pose, for the virtual points along the normal.
-  const bool use_normals = options.normal_weight > 0 && animation.faces.rows() > 0;
-  Eigen::Matrix3Xd rest_normals;
-  Eigen::MatrixXd pose_normals;  // 3P by N
-  if (use_normals) {
-    const Eigen::MatrixXd rest_t = rest.transpose();
-    rest_normals = vertex_normals(rest_t, 0, animation.faces);
-    pose_normals.resize(3 * P, n);
-#pragma omp parallel for schedule(dynamic, 1)
-    for (int p = 0; p < P; ++p) pose_normals.middleRows(3 * p, 3) = vertex_normals(poses, 3 * p, animation.faces);
-  }
-
   for (int i : only)
     if (i < 0 || i >= n) throw Error(ErrorCode::InvalidArgument, "estimate_vertex_transforms: vertex out of range");
   const int count = only.empty() ? n : static_cast<int>(only.size());
+  std::vector<int> column_of(n, -1);  // column of vertex i in the results, or −1
+  for (int k = 0; k < count; ++k) column_of[only.empty() ? k : only[k]] = k;
+
+  // Normals of the rest pose and of every deformed pose, for the virtual points along the normal (of the vertices
+  // computed only: column column_of[i]).
+  const bool use_normals = options.normal_weight > 0 && animation.faces.rows() > 0;
+  Eigen::Matrix3Xd rest_normals;
+  Eigen::MatrixXd pose_normals;  // 3P by count
+  if (use_normals) {
+    const Eigen::MatrixXd rest_t = rest.transpose();
+    rest_normals = vertex_normals(rest_t, 0, animation.faces, column_of, count);
+    pose_normals.resize(3 * P, count);
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int p = 0; p < P; ++p)
+      pose_normals.middleRows(3 * p, 3) = vertex_normals(poses, 3 * p, animation.faces, column_of, count);
+  }
   VertexTransformsResult result;
   result.transforms.resize(12 * P, count);
   result.errors.resize(count);
@@ -166,12 +174,12 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
         edge_sum += (rest.row(j) - rest.row(i)).norm();
       }
       const int ring_size = rings.offsets[i + 1] - rings.offsets[i];
-      if (use_normals && ring_size > 0 && rest_normals.col(i).squaredNorm() > 0) {
+      if (use_normals && ring_size > 0 && rest_normals.col(slot).squaredNorm() > 0) {
         const double h = edge_sum / ring_size;
         for (double side : {-1.0, 1.0}) {
           Eigen::Vector4d vbar = homogeneous(i);
-          vbar.head<3>() += side * h * rest_normals.col(i);
-          target = poses.col(i) + side * h * pose_normals.col(i);
+          vbar.head<3>() += side * h * rest_normals.col(slot);
+          target = poses.col(i) + side * h * pose_normals.col(slot);
           add_point(vbar, target, options.normal_weight);
         }
       }

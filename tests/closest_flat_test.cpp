@@ -5,6 +5,7 @@
 #include <hyperskin/vertex_transforms.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 
 using namespace hyperskin;
 
@@ -107,6 +108,23 @@ TEST(ClosestFlat, LocalStepMatchesADirectSolveForEveryVertex) {
   }
   EXPECT_LT(worst_z, 1e-6);
   EXPECT_LT(worst_f, 1e-9);
+}
+
+TEST(ClosestFlat, CoarseVerticesDoNotAliasWithARegularNumbering) {
+  // A tube of 2000 rings of 100 vertices: a plain stride of 100 would pick one straight line along the tube.
+  const std::vector<int> picked = coarse_vertices(200000, 2000, 40);
+  ASSERT_EQ(picked.size(), 20000u);  // the first level: N/10
+  std::vector<int> per_segment(100, 0);
+  for (size_t k = 0; k < picked.size(); ++k) {
+    ASSERT_GE(picked[k], 0);
+    ASSERT_LT(picked[k], 200000);
+    if (k > 0) ASSERT_GT(picked[k], picked[k - 1]);
+    ++per_segment[picked[k] % 100];
+  }
+  // Every position around the ring is used, none by more than 3 times its share.
+  EXPECT_GT(*std::min_element(per_segment.begin(), per_segment.end()), 0);
+  EXPECT_LT(*std::max_element(per_segment.begin(), per_segment.end()), 3 * 200);
+  EXPECT_TRUE(coarse_vertices(3000, 2000, 40).empty());  // N ≤ 2·count: no coarse level
 }
 
 TEST(ClosestFlat, ProgressCallbackCanStopTheIteration) {

@@ -48,8 +48,10 @@ struct ClosestFlatOptions {
   /// in 1.25 s) and pcow H=18 (2.051 against 2.088), but worse on horse-gallop H=10 (1.956 against 1.931), cat-poses
   /// H=10 (3.04 against 2.86) and the cube H=8 (0.056 against 0.0027). Range [0, 50].
   int anderson_depth = 0;
-  /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on this many
-  /// evenly spaced vertices, then continue on all of them from that flat. 0 = off. Range [0, inf).
+  /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on
+  /// max(this many, N/10) vertices spread over the index range (detail/sampling.h), then continue on all of them from that flat. The coarse level has
+  /// a coarse level of its own by the same rule, so a huge mesh goes through several (200 000 → 20 000 → 2000
+  /// vertices). 0 = off. Range [0, inf).
   int subsample_vertices = 2000;
 };
 
@@ -64,14 +66,15 @@ struct ClosestFlatResult {
   bool stopped_early = false;   ///< the progress callback asked to stop
 };
 
-/// The vertices of the coarse phase (see ClosestFlatOptions::subsample_vertices): `count` evenly spaced indices, or
-/// none if it does not apply (count = 0, N ≤ 2·count, or count < 20·H: too few to determine the flat).
+/// The vertices of the first coarse level (see ClosestFlatOptions::subsample_vertices): max(count, N/10) stratified
+/// spaced indices, or none if it does not apply (count = 0, N ≤ 2·count, or count < 20·H: too few to determine the
+/// flat).
 std::vector<int> coarse_vertices(int num_vertices, int count, int handles);
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
-///                                applies, M = N or the M = subsample_vertices vertices coarse_vertices() names (then
+///                                applies, M = N or the M vertices that coarse_vertices() names (then
 ///                                Step 1 need not run on the others)
 /// @param[in] handles             H ≥ 1
 /// @param[in] progress            optional; receives one event per iteration (error = E_RMS)

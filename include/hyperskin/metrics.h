@@ -22,6 +22,13 @@ struct Metrics {
 Metrics compare_animations(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
                            const Eigen::MatrixXd& reconstructed);
 
+/// The same metrics for the rig's skin (skin.h) of the rest pose (or of the rig's own rest, Rig::rest_or), without
+/// forming the 3P by N reconstruction: a block of vertices at a time, so a huge animation needs no second copy.
+/// @param[in] rest   N by 3 rest positions (the diagonal, and the skin's rest unless the rig has its own)
+/// @param[in] poses  3P by N input positions
+/// @param[in] rig    N by H weights, 12P by H transforms
+Metrics compare_to_rig(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, const Rig& rig);
+
 struct WeightStats {
   double min = 0, max = 0;       ///< smallest and largest weight
   double max_row_sum_error = 0;  ///< max_i |Σ_j W(i,j) − 1|

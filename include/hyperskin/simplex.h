@@ -34,8 +34,9 @@ struct SimplexOptions {
   /// Largest H for which the joint steps run (measured: one step takes ~0.01 s at H = 4 but 15–60 s at H = 30 on
   /// horse-gallop). Range [2, inf).
   int joint_max_handles = 12;
-  /// Coarse to fine: with more than twice this many points, start from the minimum-volume simplex of this many evenly
-  /// spaced points (grown to enclose all). 0 = off. Range [0, inf).
+  /// Coarse to fine: with more than twice this many points, start from the minimum-volume simplex of max(this many,
+  /// N/10) points spread over the index range (grown to enclose all), found the same way (so 200 000 points go through 20 000 and
+  /// 2000). 0 = off. Range [0, inf).
   int subsample_points = 2000;
   /// Solve the row LPs with the built-in dense dual simplex method (m = H unknowns, the basis as an explicit m by m
   /// inverse). false: COIN-OR Clp, which is also the fallback wherever the dense solver fails. Measured on
