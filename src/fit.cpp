@@ -157,13 +157,14 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   auto t = std::chrono::steady_clock::now();
   // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the coarse vertices only.
   const std::vector<int> coarse = coarse_vertices(n, options.closest_flat.subsample_vertices, H);
-  const VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
+  // (Step 1's 12P transforms per vertex are freed as soon as Step 2 is done with them.)
+  VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   result.seconds_vertex_transforms = seconds_since(t);
   relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms});
 
   t = std::chrono::steady_clock::now();
-  const ClosestFlatResult step2 =
-      fit_closest_flat(unit, step1.transforms, step1.errors, H, options.closest_flat, relay);
+  ClosestFlatResult step2 = fit_closest_flat(unit, step1.transforms, step1.errors, H, options.closest_flat, relay);
+  step1 = {};
   result.seconds_closest_flat = seconds_since(t);
   result.flat_iterations = step2.iterations;
   result.flat_coarse_iterations = step2.coarse_iterations;
@@ -180,6 +181,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     return relay(event);
   };
   result.rig = simplex_rig(step2.flat, step2.coords, options.simplex, count_sweeps);
+  step2.coords = Eigen::MatrixXd();  // (H by N; no longer needed)
   result.simplex_sweeps = sweeps;
   result.seconds_simplex = seconds_since(t);
   {

@@ -21,16 +21,27 @@ void parallel_blocks(int n, int block, Body&& body) {
   for (int b = 0; b < blocks; ++b) body(b * block, std::min(n, (b + 1) * block));
 }
 
-/// Sum over blocks of [0, n) of partial(begin, end, out): each block writes its own partial result (initialised by
-/// zero()), then the partials are added in block order.
+/// Sum over blocks of [0, n) of partial(begin, end, out), added in block order. Consecutive blocks are grouped
+/// into at most 64 groups (the grouping depends only on n): each group adds its blocks' partials into one result
+/// (initialised by zero()) in order, then the groups' results are added in order. So at most 64 partial results
+/// exist at once (a sum of 4H by 3P matrices over 200 000 vertices would otherwise hold one per block: 400 MB).
 template <class T, class Zero, class Partial>
 T parallel_block_sum(int n, int block, Zero&& zero, Partial&& partial) {
   const int blocks = block_count(n, block);
-  std::vector<T> parts(blocks);
-#pragma omp parallel for schedule(dynamic, 1) if (blocks > 2)
-  for (int b = 0; b < blocks; ++b) {
-    parts[b] = zero();
-    partial(b * block, std::min(n, (b + 1) * block), parts[b]);
+  const int per_group = std::max(1, (blocks + 63) / 64), groups = block_count(blocks, per_group);
+  std::vector<T> parts(groups);
+#pragma omp parallel for schedule(dynamic, 1) if (groups > 2)
+  for (int g = 0; g < groups; ++g) {
+    parts[g] = zero();
+    for (int b = g * per_group; b < std::min(blocks, (g + 1) * per_group); ++b) {
+      if (b == g * per_group) {
+        partial(b * block, std::min(n, (b + 1) * block), parts[g]);
+      } else {
+        T part = zero();
+        partial(b * block, std::min(n, (b + 1) * block), part);
+        parts[g] += part;
+      }
+    }
   }
   T total = zero();
   for (auto& p : parts) total += p;
