@@ -90,7 +90,7 @@ int main(int argc, char** argv) {
   fit_cmd
       ->add_option("--anderson", cf.anderson_depth,
                    "Step 2: Anderson acceleration over this many past iterations instead of the extrapolation (0 = "
-                   "off; 6 lowers the error on horse-gallop H=30 and cat-poses H=25 but raises it on the cube)")
+                   "off; 6 lowers the error on horse-gallop H=30 and pcow but raises it on cat-poses and the cube)")
       ->capture_default_str()
       ->check(CLI::Range(0, 50));
   fit_cmd->add_flag("!--no-normalize", cf.normalize_columns,

@@ -43,10 +43,9 @@ struct ClosestFlatOptions {
   /// Anderson acceleration (Walker and Ni 2011) over this many past iterations, instead of the extrapolation: each
   /// iteration tries the combination of the last global steps that best cancels their changes, and keeps it only if
   /// it lowers the energy (else the plain step, and the history restarts). 0 = off (then `extrapolate` applies).
-  /// Off by default: measured with depth 6 (E_RMS of the flat, Step 2 seconds, 2 threads) it is better on
-  /// horse-gallop H=30 (0.0953 in 1.20 s against 0.1047 in 1.32 s), cat-poses H=25 (0.0802 in 0.99 s against 0.0855
-  /// in 1.25 s) and pcow H=18 (2.051 against 2.088), but worse on horse-gallop H=10 (1.956 against 1.931), cat-poses
-  /// H=10 (3.04 against 2.86) and the cube H=8 (0.056 against 0.0027). Range [0, 50].
+  /// Off by default because it is not better everywhere: measured with depth 6 (E_RMS of the fitted rig, default
+  /// options otherwise) it gives horse-gallop H=30 0.0945 against 0.1091 and pcow H=18 2.051 against 2.088, but
+  /// cat-poses H=25 0.141 against 0.092, horse-gallop H=10 2.022 against 1.977 and the cube H=8 0.074 against 0.0011. Range [0, 50].
   int anderson_depth = 0;
   /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on
   /// max(this many, N/10) vertices spread over the index range (detail/sampling.h), then continue on all of them from that flat. The coarse level has
