@@ -153,6 +153,7 @@ class DenseRowLp {
   /// Moves the box (the first m constraints) to half-width `radius` around the centre.
   void set_radius(double radius) {
     for (int k = 0; k < m_; ++k) lo_[k] = centre_(k) - radius, hi_[k] = centre_(k) + radius;
+    update_primal();  // box constraints in the basis move the vertex
   }
 
   /// Dual simplex iterations until every constraint holds to `tolerance`. False if it fails (no limiting multiplier:
@@ -234,9 +235,7 @@ bool solve_row_lp_dense(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper
                         Eigen::VectorXd& answer) {
   const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
   double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
-  Eigen::VectorXd c = Eigen::VectorXd::Zero(m);
-  c.head(std::min<int>(m, static_cast<int>(objective.size()))) = -sense * objective.head(std::min<int>(m, objective.size()));
-  DenseRowLp lp(c, current, radius);
+  DenseRowLp lp(-sense * objective, current, radius);  // Clp's sense: 1 minimises, −1 maximises
   std::vector<char> in_set(n, 0);
   auto add_rows = [&](const std::vector<int>& points) {
     bool added = false;
