@@ -231,10 +231,18 @@ void project_onto_flat(const Animation& animation, const Eigen::MatrixXd& flat, 
   errors = std::move(s.errors);
 }
 
-std::vector<int> coarse_vertices(int num_vertices, int count, int handles) {
+std::vector<int> coarse_vertices(int num_vertices, int num_poses, int count, int handles) {
   std::vector<int> picked;
-  // The coarse subset must determine the flat: many more vertices than handles.
-  if (count <= 0 || num_vertices <= 2 * count || count < 20 * handles) return picked;
+  if (count <= 0) return picked;
+  // The coarse level must determine the flat, not just fit its own vertices: its vertices' equations left over after
+  // their own coordinates (3P − (H − 1) each) should outnumber the flat's 12P·H unknowns several times. With few
+  // poses that takes more than `count` vertices (cat-poses, 9 poses and H = 25: 3 equations left per vertex, so
+  // 3600 vertices; at 2000 the coarse flat gave E_RMS 0.082 on its own vertices but 0.121 on all of them).
+  const long long spare = 3LL * num_poses - (handles - 1);
+  if (spare <= 0) return picked;
+  const long long needed = 4LL * 12 * num_poses * handles / spare;
+  count = static_cast<int>(std::min<long long>(std::max<long long>(count, needed), num_vertices));
+  if (num_vertices <= 2 * count || count < 20 * handles) return picked;
   count = std::max(count, num_vertices / kCoarseRatio);  // a level has at most kCoarseRatio times the next one's
   return detail::stratified_sample(num_vertices, count);
 }
@@ -244,7 +252,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
                                    const ProgressCallback& progress) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (handles < 1) throw Error(ErrorCode::InvalidArgument, "the number of handles must be at least 1");
-  const std::vector<int> picked = coarse_vertices(n, options.subsample_vertices, handles);
+  const std::vector<int> picked = coarse_vertices(n, P, options.subsample_vertices, handles);
   const bool coarse_only = !picked.empty() && vertex_transforms.cols() == static_cast<Eigen::Index>(picked.size());
   if (vertex_transforms.rows() != 12 * P || (vertex_transforms.cols() != n && !coarse_only) ||
       vertex_errors.size() != vertex_transforms.cols())

@@ -156,7 +156,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
 
   auto t = std::chrono::steady_clock::now();
   // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the coarse vertices only.
-  const std::vector<int> coarse = coarse_vertices(n, options.closest_flat.subsample_vertices, H);
+  const std::vector<int> coarse = coarse_vertices(n, P, options.closest_flat.subsample_vertices, H);
   // (Step 1's 12P transforms per vertex are freed as soon as Step 2 is done with them.)
   VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   result.seconds_vertex_transforms = seconds_since(t);

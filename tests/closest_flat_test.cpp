@@ -112,7 +112,7 @@ TEST(ClosestFlat, LocalStepMatchesADirectSolveForEveryVertex) {
 
 TEST(ClosestFlat, CoarseVerticesDoNotAliasWithARegularNumbering) {
   // A tube of 2000 rings of 100 vertices: a plain stride of 100 would pick one straight line along the tube.
-  const std::vector<int> picked = coarse_vertices(200000, 2000, 40);
+  const std::vector<int> picked = coarse_vertices(200000, 100, 2000, 40);
   ASSERT_EQ(picked.size(), 20000u);  // the first level: N/10
   std::vector<int> per_segment(100, 0);
   for (size_t k = 0; k < picked.size(); ++k) {
@@ -124,7 +124,10 @@ TEST(ClosestFlat, CoarseVerticesDoNotAliasWithARegularNumbering) {
   // Every position around the ring is used, none by more than 3 times its share.
   EXPECT_GT(*std::min_element(per_segment.begin(), per_segment.end()), 0);
   EXPECT_LT(*std::max_element(per_segment.begin(), per_segment.end()), 3 * 200);
-  EXPECT_TRUE(coarse_vertices(3000, 2000, 40).empty());  // N ≤ 2·count: no coarse level
+  EXPECT_TRUE(coarse_vertices(3000, 100, 2000, 40).empty());  // N ≤ 2·count: no coarse level
+  // Few poses: the level grows so that it determines the flat (9 poses, H = 25: 4·12·9·25 / 3 = 3600 vertices).
+  EXPECT_EQ(coarse_vertices(7207, 9, 2000, 25).size(), 3600u);
+  EXPECT_TRUE(coarse_vertices(100000, 5, 2000, 20).empty());  // H − 1 > 3P: no equations to spare
 }
 
 TEST(ClosestFlat, ProgressCallbackCanStopTheIteration) {

@@ -65,10 +65,11 @@ struct ClosestFlatResult {
   bool stopped_early = false;   ///< the progress callback asked to stop
 };
 
-/// The vertices of the first coarse level (see ClosestFlatOptions::subsample_vertices): max(count, N/10) stratified
-/// spaced indices, or none if it does not apply (count = 0, N ≤ 2·count, or count < 20·H: too few to determine the
-/// flat).
-std::vector<int> coarse_vertices(int num_vertices, int count, int handles);
+/// The vertices of the first coarse level (see ClosestFlatOptions::subsample_vertices): max(count', N/10) indices
+/// picked by stratified sampling, where count' = max(count, 48·P·H / (3P − H + 1)) so that the level has several times
+/// more spare equations than the flat has unknowns; or none if it does not apply (count = 0, N ≤ 2·count', count' <
+/// 20·H, or H > 3P: too few equations per vertex).
+std::vector<int> coarse_vertices(int num_vertices, int num_poses, int count, int handles);
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
