@@ -82,8 +82,8 @@ int main(int argc, char** argv) {
                     "Step 2: stop after the weighted phase (the authors' energy) instead of finishing unweighted");
   fit_cmd
       ->add_option("--flat-coarse", cf.subsample_vertices,
-                   "Step 2: with more than twice this many vertices, converge on this many first, then finish on all "
-                   "(0 = off)")
+                   "Step 2: with more than twice this many vertices, converge on a subset of at least this many "
+                   "first (N/10 on large meshes, more with few poses), then finish on all (0 = off)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate, "Step 2: plain alternation, no extrapolated steps");
@@ -106,7 +106,8 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   fit_cmd
       ->add_option("--simplex-coarse", sx.subsample_points,
-                   "Step 3: with more than twice this many vertices, start from the simplex of this many (0 = off)")
+                   "Step 3: with more than twice this many vertices, start from the simplex of a subset of at least "
+                   "this many (N/10 on large meshes; 0 = off)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   fit_cmd->add_flag("!--simplex-clp", sx.dense_lp,

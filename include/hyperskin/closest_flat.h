@@ -47,10 +47,10 @@ struct ClosestFlatOptions {
   /// options otherwise) it gives horse-gallop H=30 0.0945 against 0.1091 and pcow H=18 2.051 against 2.088, but
   /// cat-poses H=25 0.141 against 0.092, horse-gallop H=10 2.022 against 1.977 and the cube H=8 0.074 against 0.0011. Range [0, 50].
   int anderson_depth = 0;
-  /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on
-  /// max(this many, N/10) vertices spread over the index range (detail/sampling.h), then continue on all of them from that flat. The coarse level has
-  /// a coarse level of its own by the same rule, so a huge mesh goes through several (200 000 → 20 000 → 2000
-  /// vertices). 0 = off. Range [0, inf).
+  /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on a subset,
+  /// then continue on all of them from that flat. The subset has max(this many, N/10) vertices picked by stratified
+  /// sampling, more with few poses (see coarse_vertices), and a coarse level of its own by the same rule, so a huge
+  /// mesh goes through several (200 000 → 20 000 → 2000 vertices). 0 = off. Range [0, inf).
   int subsample_vertices = 2000;
 };
 
