@@ -47,69 +47,51 @@ Eigen::MatrixXd initial_simplex(const Eigen::MatrixXd& hom) {
   return x;
 }
 
-/// One row LP: the best |cᵀ y| over rows y of X, subject to 0 ≤ ũ_iᵀ y ≤ s_i for every point, by cutting planes.
-/// Returns false if Clp fails (the caller keeps the current row).
-bool solve_row_lp(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
-                  const Eigen::VectorXd& current, const std::vector<int>& seed, double sense, Eigen::VectorXd& answer) {
-  const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
-  ClpSimplex lp;
-  lp.setLogLevel(0);
-  lp.setPrimalTolerance(1e-10);
-  double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
-  std::vector<double> col_lo(m), col_hi(m), obj(objective.data(), objective.data() + m);
-  obj.resize(m, 0.0);
-  for (int k = 0; k < m; ++k) col_lo[k] = current(k) - radius, col_hi[k] = current(k) + radius;
-  std::vector<CoinBigIndex> starts(m + 1, 0);
-  lp.loadProblem(m, 0, starts.data(), nullptr, nullptr, col_lo.data(), col_hi.data(), obj.data(), nullptr, nullptr);
-  lp.setOptimizationDirection(sense);  // Clp: 1 minimises, −1 maximises
+/// The row LPs with COIN-OR Clp: maximise cᵀy over y ∈ R^m subject to a box around a feasible point and the rows
+/// that add() brings in (the interface of DenseRowLp, for cutting_planes).
+class ClpRowLp {
+ public:
+  ClpRowLp(const Eigen::VectorXd& objective, const Eigen::VectorXd& centre, double radius)
+      : m_(static_cast<int>(objective.size())), centre_(centre) {
+    lp_.setLogLevel(0);
+    lp_.setPrimalTolerance(1e-10);
+    std::vector<double> col_lo(m_), col_hi(m_), obj(objective.data(), objective.data() + m_);
+    for (int k = 0; k < m_; ++k) col_lo[k] = centre(k) - radius, col_hi[k] = centre(k) + radius;
+    std::vector<CoinBigIndex> starts(m_ + 1, 0);
+    lp_.loadProblem(m_, 0, starts.data(), nullptr, nullptr, col_lo.data(), col_hi.data(), obj.data(), nullptr,
+                    nullptr);
+    lp_.setOptimizationDirection(-1);  // Clp: 1 minimises, −1 maximises
+  }
 
-  std::vector<char> in_set(n, 0);
-  auto add_rows = [&](const std::vector<int>& points) {
-    std::vector<double> lo, hi, values;
+  /// Adds 0 ≤ hom.col(i)ᵀy ≤ upper(i) for every listed point, in one batch.
+  void add(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const std::vector<int>& points) {
+    std::vector<double> lo(points.size(), 0.0), hi, values;
     std::vector<int> columns;
     std::vector<CoinBigIndex> row_starts = {0};
     for (int i : points) {
-      if (in_set[i]) continue;
-      in_set[i] = 1;
-      lo.push_back(0.0);
       hi.push_back(upper(i));
-      for (int k = 0; k < m; ++k) columns.push_back(k), values.push_back(hom(k, i));
+      for (int k = 0; k < m_; ++k) columns.push_back(k), values.push_back(hom(k, i));
       row_starts.push_back(static_cast<CoinBigIndex>(columns.size()));
     }
-    if (!lo.empty())
-      lp.addRows(static_cast<int>(lo.size()), lo.data(), hi.data(), row_starts.data(), columns.data(), values.data());
-    return !lo.empty();
-  };
-  add_rows(seed);
-
-  const double tolerance = 1e-9;
-  for (int round = 0; round < 200; ++round) {
-    lp.dual();
-    if (lp.status() != 0) return false;
-    answer = Eigen::Map<const Eigen::VectorXd>(lp.primalColumnSolution(), m);
-    // The most violated points join the working set.
-    const Eigen::VectorXd values = hom.transpose() * answer;
-    std::vector<std::pair<double, int>> violated;
-    for (int i = 0; i < n; ++i) {
-      const double v = std::max(-values(i), values(i) - upper(i));
-      if (v > tolerance) violated.emplace_back(-v, i);
-    }
-    const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();
-    if (violated.empty() && !at_box) return true;
-    if (!violated.empty()) {
-      const size_t take = std::min<size_t>(violated.size(), std::max(2 * m, 32));
-      std::partial_sort(violated.begin(), violated.begin() + take, violated.end());
-      std::vector<int> add;
-      for (size_t t = 0; t < take; ++t) add.push_back(violated[t].second);
-      if (!add_rows(add) && !at_box) return true;  // only Clp-tolerance violations of rows already in the set
-    }
-    if (at_box) {
-      radius *= 10;
-      for (int k = 0; k < m; ++k) lp.setColumnBounds(k, current(k) - radius, current(k) + radius);
-    }
+    lp_.addRows(static_cast<int>(lo.size()), lo.data(), hi.data(), row_starts.data(), columns.data(), values.data());
   }
-  return false;
-}
+
+  void set_radius(double radius) {
+    for (int k = 0; k < m_; ++k) lp_.setColumnBounds(k, centre_(k) - radius, centre_(k) + radius);
+  }
+
+  bool solve() {
+    lp_.dual();
+    return lp_.status() == 0;
+  }
+
+  Eigen::VectorXd solution() const { return Eigen::Map<const Eigen::VectorXd>(lp_.getColSolution(), m_); }
+
+ private:
+  ClpSimplex lp_;
+  int m_;
+  Eigen::VectorXd centre_;
+};
 
 /// A dense dual simplex method for the row LPs: maximise cᵀy over y ∈ R^m subject to lo_k ≤ g_kᵀy ≤ hi_k, where the
 /// first m constraints are a box around a feasible point. m is small (H) and the constraints are few (a working set),
@@ -139,6 +121,11 @@ class DenseRowLp {
     refactor();
   }
 
+  /// Adds 0 ≤ hom.col(i)ᵀy ≤ upper(i) for every listed point.
+  void add(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const std::vector<int>& points) {
+    for (int i : points) add(hom.col(i).data(), 0.0, upper(i));
+  }
+
   /// Adds the constraint lo ≤ gᵀy ≤ hi (g: m values).
   void add(const double* g, double lo, double hi) {
     if (count_ == g_.cols()) g_.conservativeResize(Eigen::NoChange, 2 * g_.cols());
@@ -156,9 +143,10 @@ class DenseRowLp {
     update_primal();  // box constraints in the basis move the vertex
   }
 
-  /// Dual simplex iterations until every constraint holds to `tolerance`. False if it fails (no limiting multiplier:
-  /// the constraints look infeasible, which rounding alone can cause, or too many iterations).
-  bool solve(double tolerance) {
+  /// Dual simplex iterations until every constraint holds (to 1e-11 of its normal's length). False if it fails (no
+  /// limiting multiplier: the constraints look infeasible, which rounding alone can cause, or too many iterations).
+  bool solve() {
+    const double tolerance = 1e-11;
     for (int iteration = 0; iteration < 20 * m_ + 2 * count_ + 100; ++iteration) {
       if (++since_refactor_ >= 50) refactor();
       const Eigen::VectorXd values = g_.leftCols(count_).transpose() * y_;
@@ -203,7 +191,7 @@ class DenseRowLp {
     return false;
   }
 
-  const Eigen::VectorXd& solution() const { return y_; }
+  Eigen::VectorXd solution() const { return y_; }
 
  private:
   /// B⁻¹ from scratch, and the multipliers and primal point from it (rounding in the updates does not accumulate).
@@ -229,28 +217,28 @@ class DenseRowLp {
   std::vector<int> basic_;                   // the constraint at each basis position
 };
 
-/// The row LP of solve_row_lp with DenseRowLp: same cutting planes, same answer up to ties. False if it fails.
-bool solve_row_lp_dense(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
-                        const Eigen::VectorXd& current, const std::vector<int>& seed, double sense,
-                        Eigen::VectorXd& answer) {
+/// One row LP: the best cᵀy over rows y of X, subject to 0 ≤ ũ_iᵀy ≤ s_i for every point, by cutting planes around
+/// either solver (Lp: DenseRowLp or ClpRowLp): solve on the working set (the seed points first), bring in the most
+/// violated of all points, and grow the box around the current row whenever the answer touches it. Returns false if
+/// the solver fails (the caller then tries the other solver, or keeps the current row).
+template <class Lp>
+bool cutting_planes(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
+                    const Eigen::VectorXd& current, const std::vector<int>& seed, Eigen::VectorXd& answer) {
   const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
   double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
-  DenseRowLp lp(-sense * objective, current, radius);  // Clp's sense: 1 minimises, −1 maximises
+  Lp lp(objective, current, radius);
   std::vector<char> in_set(n, 0);
-  auto add_rows = [&](const std::vector<int>& points) {
-    bool added = false;
-    for (int i : points) {
-      if (in_set[i]) continue;
-      in_set[i] = 1;
-      lp.add(hom.col(i).data(), 0.0, upper(i));
-      added = true;
-    }
-    return added;
+  auto add = [&](const std::vector<int>& points) {  // the points not yet in the working set; false if none
+    std::vector<int> fresh;
+    for (int i : points)
+      if (!in_set[i]) in_set[i] = 1, fresh.push_back(i);
+    if (!fresh.empty()) lp.add(hom, upper, fresh);
+    return !fresh.empty();
   };
-  add_rows(seed);
+  add(seed);
   const double tolerance = 1e-9;
   for (int round = 0; round < 200; ++round) {
-    if (!lp.solve(1e-11)) return false;
+    if (!lp.solve()) return false;
     answer = lp.solution();
     const Eigen::VectorXd values = hom.transpose() * answer;
     std::vector<std::pair<double, int>> violated;
@@ -263,9 +251,9 @@ bool solve_row_lp_dense(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper
     if (!violated.empty()) {
       const size_t take = std::min<size_t>(violated.size(), std::max(2 * m, 32));
       std::partial_sort(violated.begin(), violated.begin() + take, violated.end());
-      std::vector<int> add;
-      for (size_t t = 0; t < take; ++t) add.push_back(violated[t].second);
-      if (!add_rows(add) && !at_box) return true;
+      std::vector<int> worst;
+      for (size_t t = 0; t < take; ++t) worst.push_back(violated[t].second);
+      if (!add(worst) && !at_box) return true;  // only solver-tolerance violations of points already in the set
     }
     if (at_box) {
       radius *= 10;
@@ -463,11 +451,12 @@ SimplexResult min_volume_simplex(const Eigen::MatrixXd& points, const SimplexOpt
       double best_ratio = 1.0;
       // Maximise cᵀy (keeps the orientation); only where that gains nothing, try the flipped orientation (minimise).
       // Measured on horse-gallop H=30 this halves the LPs at no loss in volume.
-      for (double sense : {-1.0, 1.0}) {
+      for (double sign : {1.0, -1.0}) {
         Eigen::VectorXd answer;
         // The dense solver, with Clp as the fallback should it fail (it has not on the shared datasets).
-        if (!(options.dense_lp && solve_row_lp_dense(hom, upper, objective, current, seed, sense, answer)) &&
-            !solve_row_lp(hom, upper, objective, current, seed, sense, answer))
+        const Eigen::VectorXd c = sign * objective;  // maximised
+        if (!(options.dense_lp && cutting_planes<DenseRowLp>(hom, upper, c, current, seed, answer)) &&
+            !cutting_planes<ClpRowLp>(hom, upper, c, current, seed, answer))
           continue;
         const double ratio = std::abs(objective.dot(answer));
         if (ratio > best_ratio * (1 + 1e-12)) best_ratio = ratio, best = answer;
