@@ -46,7 +46,8 @@ TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
   }
 }
 
-TEST(ClosestFlat, ExtrapolationReachesALowerErrorInTheSameIterations) {
+TEST(ClosestFlat, AccelerationReachesALowerErrorInTheSameIterations) {
+  // Extrapolation and Anderson acceleration each against the plain alternation, after 15 iterations.
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
   ClosestFlatOptions o;
@@ -55,23 +56,11 @@ TEST(ClosestFlat, ExtrapolationReachesALowerErrorInTheSameIterations) {
   o.max_iterations = 15;
   o.extrapolate = false;
   const double plain = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
-  o.extrapolate = true;
-  const double fast = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
-  EXPECT_LE(fast, plain);
-}
-
-TEST(ClosestFlat, AndersonAccelerationReachesALowerErrorInTheSameIterations) {
-  const SyntheticAnimation s = noisy_tube(2e-3);
-  const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
-  ClosestFlatOptions o;
-  o.start_fraction = 0.5;
-  o.relative_tolerance = 0;
-  o.max_iterations = 15;
-  o.extrapolate = false;
-  const double plain = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
-  o.anderson_depth = 6;
-  const double fast = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
-  EXPECT_LE(fast, plain);
+  ClosestFlatOptions extrapolated = o, anderson = o;
+  extrapolated.extrapolate = true;
+  anderson.anderson_depth = 6;
+  EXPECT_LE(fit_closest_flat(s.animation, t.transforms, t.errors, 4, extrapolated).squared_error, plain);
+  EXPECT_LE(fit_closest_flat(s.animation, t.transforms, t.errors, 4, anderson).squared_error, plain);
 }
 
 TEST(ClosestFlat, LocalStepMatchesADirectSolveForEveryVertex) {
