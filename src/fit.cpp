@@ -1,6 +1,5 @@
 #include <hyperskin/fit.h>
 #include <hyperskin/refine.h>
-#include <hyperskin/skinning.h>
 
 #include <Eigen/SVD>
 #include <algorithm>
