@@ -367,6 +367,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                          {"normalize_columns", o.closest_flat.normalize_columns},
                          {"extrapolate", o.closest_flat.extrapolate},
                          {"anderson_depth", o.closest_flat.anderson_depth},
+                         {"lbfgs_memory", o.closest_flat.lbfgs_memory},
                          {"subsample_vertices", o.closest_flat.subsample_vertices}}},
                        {"simplex",
                         {{"max_sweeps", o.simplex.max_sweeps},

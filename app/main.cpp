@@ -86,11 +86,18 @@ int main(int argc, char** argv) {
                    "first (N/10 on large meshes, more with few poses), then finish on all (0 = off)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate, "Step 2: plain alternation, no extrapolated steps");
+  fit_cmd
+      ->add_option("--lbfgs", cf.lbfgs_memory,
+                   "Step 2: L-BFGS over this many past iterations (0 = the paper's alternation of local and global "
+                   "steps, with --no-extrapolate and --anderson; the --ssv-weight phase always alternates)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100));
+  fit_cmd->add_flag("!--no-extrapolate", cf.extrapolate,
+                    "Step 2 with --lbfgs 0: plain alternation, no extrapolated steps");
   fit_cmd
       ->add_option("--anderson", cf.anderson_depth,
-                   "Step 2: Anderson acceleration over this many past iterations instead of the extrapolation (0 = "
-                   "off; 6 lowers the error on horse-gallop H=30 and pcow but raises it on cat-poses and the cube)")
+                   "Step 2 with --lbfgs 0: Anderson acceleration over this many past iterations instead of the "
+                   "extrapolation (0 = off)")
       ->capture_default_str()
       ->check(CLI::Range(0, 50));
   fit_cmd->add_flag("!--no-normalize", cf.normalize_columns,

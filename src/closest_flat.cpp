@@ -76,6 +76,7 @@ class FlatSolver {
     Eigen::VectorXd omega;   // N vertex weights of the global step
     double objective = 0;    // Σ ω f / Σ ω
     double error = 0;        // Σ f
+    bool weighted = false;   // omega is not all ones
   };
 
   /// Local step: optimal z_i of every vertex for `flat`, its squared error and (if weighted) ω_i = λ_min(Q_i).
@@ -85,15 +86,21 @@ class FlatSolver {
     s.coords.resize(h_, n_);
     s.errors.resize(n_);
     s.omega.setOnes(n_);
+    s.weighted = weighted;
     local_step(flat, weighted, s.coords, s.errors, s.omega);
     s.error = s.errors.sum();
     s.objective = s.omega.dot(s.errors) / std::max(s.omega.sum(), 1e-300);
     return s;
   }
 
-  /// Global step: the W minimising Σ ω_i |V̄_i W z_i − v'_i|² for fixed z (not normalised).
-  Eigen::MatrixXd global_step(const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) const {
-    return detail::solve_transforms(vbar_, poses_, coords, omega);
+  /// Global step: the W minimising Σ ω_i |V̄_i W z_i − v'_i|² for s's z and ω (not normalised).
+  Eigen::MatrixXd global_step(const State& s) const {
+    return detail::solve_transforms(vbar_, poses_, s.coords, s.weighted ? s.omega : Eigen::VectorXd());
+  }
+
+  /// The global step's normal equations for fixed coords (TransformSystem; its gradient is the energy's gradient).
+  detail::TransformSystem system(const State& s) const {
+    return detail::transform_system(vbar_, poses_, s.coords, s.weighted ? s.omega : Eigen::VectorXd());
   }
 
   /// Moves every column to unit distance from the columns' centroid (same affine hull, better conditioning).
@@ -130,7 +137,7 @@ class FlatSolver {
         ridge = 1e-12 * ridge / H + 1e-300;
         for (int k = 0; k < H; ++k) q.col(k * H + k).array() += ridge;
         u = l.middleRows(g, kLanes);  // becomes Q⁻¹ℓ
-        v.setOnes();                   // becomes Q⁻¹1
+        v.setOnes();                  // becomes Q⁻¹1
         detail::lane_cholesky(H, kLanes, q.data(), ridge.data());
         detail::lane_solve2(H, kLanes, q.data(), u.data(), v.data());
         const int n = std::min(kLanes, count - g);  // real (not padding) lanes
@@ -144,8 +151,7 @@ class FlatSolver {
             probe.array().colwise() /= probe.rowwise().norm().array();
             detail::lane_solve2(H, kLanes, q.data(), probe.data(), probe.data());
           }
-          omega.segment(b + g, n) =
-              (probe.rowwise().norm().array().inverse() - ridge).cwiseMax(0.0).head(n).matrix();
+          omega.segment(b + g, n) = (probe.rowwise().norm().array().inverse() - ridge).cwiseMax(0.0).head(n).matrix();
         }
         const Eigen::Array<double, kLanes, 1> lambda = (u.rowwise().sum().array() - 1.0) / v.rowwise().sum().array();
         u -= lambda.matrix().asDiagonal() * v;  // z, one row per vertex
@@ -207,6 +213,80 @@ class Anderson {
   Eigen::VectorXd last_g_, last_f_;
 };
 
+/// Limited-memory BFGS (Nocedal 1980; Nocedal and Wright 2006, algorithm 7.4) on the variable-projection energy
+/// E(W) = Σ_i min_z |V̄_i W z − v'_i|² (1ᵀz = 1), in the stacked layout x of TransformSystem.
+/// - Gradient: 2(S x − B), with S and B the global step's normal equations at x's optimal coordinates (by the
+///   envelope theorem the coordinates' own change does not enter), so it costs one global-step assembly.
+/// - Initial inverse Hessian: γ (2S)⁻¹, γ from the newest pair (Nocedal and Wright's scaling, measured against this
+///   metric). With no history the direction is exactly the global step: this is the alternation with curvature
+///   learned from the last `memory` iterations, which the alternation's block-diagonal S misses wherever z and W
+///   are strongly coupled (few poses: cat-poses H=25's coarse level reaches E_RMS 0.080 in about 50 iterations
+///   instead of 240).
+/// - Line search: the unit step, halved up to twice, kept on sufficient decrease (Armijo, 10⁻⁴); it is almost always
+///   the unit step. Otherwise the history restarts with a plain global step, which never raises the energy.
+/// Unweighted energy only (ω = 1): the authors' weights depend on W, so the weighted phase uses the alternation.
+class Lbfgs {
+ public:
+  Lbfgs(const FlatSolver& solver, int memory, bool normalize)
+      : solver_(solver), memory_(memory), normalize_(normalize) {}
+
+  /// One iteration from s, which must be the state that the previous call returned (or a fresh start); the result
+  /// is never worse than s.
+  FlatSolver::State iterate(const FlatSolver::State& s) {
+    const Eigen::MatrixXd x = detail::stacked_transforms(s.flat);
+    const detail::TransformSystem system = solver_.system(s);
+    const Eigen::LLT<Eigen::MatrixXd> llt(system.lhs);
+    const Eigen::MatrixXd g = 2.0 * (system.lhs * x - system.rhs);
+    if (have_last_) {  // the newest pair, kept if it has positive curvature (else BFGS would lose definiteness)
+      Eigen::MatrixXd sv = x - last_x_, yv = g - last_g_;
+      const double sy = dot(sv, yv);
+      if (sy > 1e-12 * sv.norm() * yv.norm()) {
+        s_.push_back(std::move(sv)), y_.push_back(std::move(yv)), rho_.push_back(1.0 / sy);
+        if (static_cast<int>(s_.size()) > memory_) s_.erase(s_.begin()), y_.erase(y_.begin()), rho_.erase(rho_.begin());
+      }
+    }
+    last_x_ = x, last_g_ = g, have_last_ = true;
+    // Two-loop recursion: r = H g, with H₀ = γ (2S)⁻¹; the direction is −r.
+    const int m = static_cast<int>(s_.size());
+    Eigen::MatrixXd r = g;
+    std::vector<double> alpha(m);
+    for (int k = m - 1; k >= 0; --k) {
+      alpha[k] = rho_[k] * dot(s_[k], r);
+      r -= alpha[k] * y_[k];
+    }
+    const double gamma = m > 0 ? 1.0 / (rho_[m - 1] * dot(y_[m - 1], 0.5 * llt.solve(y_[m - 1]))) : 1.0;
+    r = (0.5 * gamma) * llt.solve(r);
+    for (int k = 0; k < m; ++k) r += (alpha[k] - rho_[k] * dot(y_[k], r)) * s_[k];
+    const double slope = -dot(g, r);  // directional derivative along −r
+    if (m > 0 && slope < 0) {
+      double step = 1.0;
+      for (int tries = 0; tries < 3; ++tries, step *= 0.5) {
+        FlatSolver::State trial = solver_.evaluate(detail::unstacked_transforms(x - step * r), false);
+        if (trial.error <= s.error + 1e-4 * step * slope) return trial;
+      }
+    }
+    // The plain global step; the history restarts from it.
+    s_.clear(), y_.clear(), rho_.clear();
+    Eigen::MatrixXd next = detail::unstacked_transforms(llt.solve(system.rhs));
+    if (normalize_ && m > 0) {  // re-condition the flat's points; it moves x along the gauge, so no pair across it
+      FlatSolver::normalize(next);
+      have_last_ = false;
+    }
+    return solver_.evaluate(next, false);
+  }
+
+ private:
+  static double dot(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) { return (a.array() * b.array()).sum(); }
+
+  const FlatSolver& solver_;
+  int memory_;
+  bool normalize_;
+  std::vector<Eigen::MatrixXd> s_, y_;  // the last `memory` steps x_{k+1} − x_k and gradient changes
+  std::vector<double> rho_;             // 1 / (sᵀy)
+  Eigen::MatrixXd last_x_, last_g_;
+  bool have_last_ = false;
+};
+
 /// The PCA start from the `count` vertices with the lowest Step-1 residual.
 Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<int>& order, int count, int handles) {
   Eigen::MatrixXd kept(transforms.rows(), count);
@@ -257,6 +337,8 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   if (vertex_transforms.rows() != 12 * P || (vertex_transforms.cols() != n && !coarse_only) ||
       vertex_errors.size() != vertex_transforms.cols())
     throw Error(ErrorCode::InvalidArgument, "vertex transforms do not match the animation");
+  if (options.lbfgs_memory < 0 || options.anderson_depth < 0)
+    throw Error(ErrorCode::InvalidArgument, "lbfgs_memory and anderson_depth must not be negative");
   if (options.start_fraction < 0 || options.start_fraction > 1)
     throw Error(ErrorCode::InvalidArgument, "start_fraction must be in [0, 1]");
 
@@ -277,11 +359,13 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return vertex_errors(a) < vertex_errors(b); });
 
-  // One iteration: global step, optionally extrapolated, then the local step at the new flat.
+  // One iteration: L-BFGS on the unweighted energy, or else the global step, optionally extrapolated, then the
+  // local step at the new flat.
   double step = 2.0;
   Anderson anderson(options.anderson_depth);
-  auto iterate = [&](const FlatSolver::State& s, bool weighted) {
-    const Eigen::MatrixXd next = solver.global_step(s.coords, s.omega);
+  auto iterate = [&](const FlatSolver::State& s, bool weighted, Lbfgs& lbfgs) {
+    if (options.lbfgs_memory > 0 && !weighted) return lbfgs.iterate(s);
+    const Eigen::MatrixXd next = solver.global_step(s);
     if (options.anderson_depth > 0) {
       Eigen::MatrixXd plain = next;
       if (options.normalize_columns) FlatSolver::normalize(plain);
@@ -312,8 +396,8 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   FlatSolver::State best;
   double best_fraction = 0;
   if (!picked.empty()) {
-    // Coarse to fine: converge on a spread subset of the vertices first (the flat depends on the shape of the whole cloud of
-    // transforms, which a few thousand vertices already show), then finish on all of them from there.
+    // Coarse to fine: converge on a spread subset of the vertices first (the flat depends on the shape of the whole
+    // cloud of transforms, which a few thousand vertices already show), then finish on all of them from there.
     const int coarse_count = static_cast<int>(picked.size());
     Animation sub;
     sub.rest.resize(coarse_count, 3);
@@ -360,8 +444,9 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
       FlatSolver::State s =
           solver.evaluate(pca_start(vertex_transforms, order, count, handles), options.weight_by_min_singular);
       step = 2.0;
+      Lbfgs lbfgs(solver, options.lbfgs_memory, options.normalize_columns);
       const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
-      for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular);
+      for (int it = 0; it < trials; ++it) s = iterate(s, options.weight_by_min_singular, lbfgs);
       report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices",
              -1, s.error);
       if (best.flat.size() == 0 || s.error < best.error) {
@@ -385,8 +470,9 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     if (!weighted && current.omega.minCoeff() != 1.0) current = solver.evaluate(current.flat, false);
     std::vector<double> objectives = {current.objective};
     step = 2.0;
+    Lbfgs lbfgs(solver, options.lbfgs_memory, options.normalize_columns);
     while (iteration < options.max_iterations && !stop && current.error > floor) {
-      current = iterate(current, weighted);
+      current = iterate(current, weighted, lbfgs);
       ++iteration;
       objectives.push_back(current.objective);
       result.history.push_back(current.error);

@@ -17,6 +17,9 @@ foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closes
   hyperskin_test(${t})
 endforeach()
 
+# Step 2's test also checks the global step's normal equations, an internal header.
+target_include_directories(closest_flat_test PRIVATE ${CMAKE_SOURCE_DIR}/src)
+
 # glTF export: reads the files back with tinygltf, and runs the Khronos validator (tools/gltf-validate, installed by
 # scripts/install-deps.sh) with node; that case skips itself when node or the validator is missing.
 find_program(HYPERSKIN_NODE node)

@@ -155,7 +155,7 @@ TEST_F(Cli, HelpDocumentsEveryFitOption) {
   for (const char* opt :
        {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol", "--simplex-max-sweeps",
         "--normal-weight", "--start-fraction", "--time-limit", "--threads", "--quiet", "--refine-iters", "--no-refine",
-        "--max-influences", "--rigid", "--smooth", "--solve-rest", "--gltf"})
+        "--max-influences", "--rigid", "--smooth", "--solve-rest", "--gltf", "--lbfgs", "--anderson"})
     EXPECT_NE(s.str().find(opt), std::string::npos) << opt;
 }
 

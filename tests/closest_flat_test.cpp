@@ -6,6 +6,9 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <cmath>
+
+#include "detail/skinning_systems.h"  // the global step's normal equations (src/detail)
 
 using namespace hyperskin;
 
@@ -31,10 +34,10 @@ TEST(ClosestFlat, ExactLbsAnimationGivesAZeroErrorFlat) {
 TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
-  for (int variant : {0, 1, 2}) {  // plain, extrapolated, Anderson-accelerated
-    const bool extrapolate = variant == 1;
+  for (int variant : {0, 1, 2, 3}) {  // plain, extrapolated, Anderson-accelerated alternation; L-BFGS
     ClosestFlatOptions o;
-    o.extrapolate = extrapolate;
+    o.lbfgs_memory = variant == 3 ? 5 : 0;
+    o.extrapolate = variant == 1;
     o.anderson_depth = variant == 2 ? 6 : 0;
     o.start_fraction = 0.5;
     o.relative_tolerance = 0;
@@ -47,20 +50,57 @@ TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
 }
 
 TEST(ClosestFlat, AccelerationReachesALowerErrorInTheSameIterations) {
-  // Extrapolation and Anderson acceleration each against the plain alternation, after 15 iterations.
+  // Extrapolation, Anderson acceleration and L-BFGS each against the plain alternation, after 15 iterations; L-BFGS
+  // also against the extrapolated alternation (the previous default).
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
   ClosestFlatOptions o;
   o.start_fraction = 0.5;
   o.relative_tolerance = 0;
   o.max_iterations = 15;
+  o.lbfgs_memory = 0;
   o.extrapolate = false;
-  const double plain = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o).squared_error;
-  ClosestFlatOptions extrapolated = o, anderson = o;
+  auto error = [&](const ClosestFlatOptions& options) {
+    return fit_closest_flat(s.animation, t.transforms, t.errors, 4, options).squared_error;
+  };
+  const double plain = error(o);
+  ClosestFlatOptions extrapolated = o, anderson = o, lbfgs = o;
   extrapolated.extrapolate = true;
   anderson.anderson_depth = 6;
-  EXPECT_LE(fit_closest_flat(s.animation, t.transforms, t.errors, 4, extrapolated).squared_error, plain);
-  EXPECT_LE(fit_closest_flat(s.animation, t.transforms, t.errors, 4, anderson).squared_error, plain);
+  lbfgs.lbfgs_memory = 5;
+  EXPECT_LE(error(extrapolated), plain);
+  EXPECT_LE(error(anderson), plain);
+  EXPECT_LE(error(lbfgs), error(extrapolated));
+}
+
+TEST(ClosestFlat, GradientOfTheGlobalSystemIsTheEnergysGradient) {
+  // L-BFGS's gradient: for E(W) = Σ_i min_z |V̄_i W z − v'_i|², dE/dx = 2(S x − B) with S, B the global step's normal
+  // equations at W's optimal coordinates (the coordinates' own change does not enter). Against a central difference
+  // of project_onto_flat's energy along a random direction, at a random flat.
+  const SyntheticAnimation s = noisy_tube(2e-3);
+  const Animation& a = s.animation;
+  const int H = 5, n = a.num_vertices();
+  Eigen::MatrixXd flat = s.truth.transforms * Eigen::MatrixXd::Random(4, H).cwiseAbs();
+  flat += 0.1 * Eigen::MatrixXd::Random(flat.rows(), H);
+  const Eigen::MatrixXd direction = Eigen::MatrixXd::Random(flat.rows(), H);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  auto energy = [&](const Eigen::MatrixXd& w) {
+    project_onto_flat(a, w, coords, errors);
+    return errors.sum();
+  };
+  const double h = 1e-5;
+  const double numeric = (energy(flat + h * direction) - energy(flat - h * direction)) / (2 * h);
+  energy(flat);
+  Eigen::MatrixXd vbar(4, n);
+  vbar.topRows(3) = a.rest.transpose();
+  vbar.row(3).setOnes();
+  const detail::TransformSystem system = detail::transform_system(vbar, a.poses, coords, {});
+  const Eigen::MatrixXd x = detail::stacked_transforms(flat);
+  EXPECT_EQ(detail::unstacked_transforms(x), flat);
+  const double analytic =
+      (2.0 * (system.lhs * x - system.rhs)).cwiseProduct(detail::stacked_transforms(direction)).sum();
+  EXPECT_NEAR(analytic, numeric, 1e-5 * std::abs(numeric));
 }
 
 TEST(ClosestFlat, LocalStepMatchesADirectSolveForEveryVertex) {
@@ -107,7 +147,9 @@ TEST(ClosestFlat, CoarseVerticesDoNotAliasWithARegularNumbering) {
   for (size_t k = 0; k < picked.size(); ++k) {
     ASSERT_GE(picked[k], 0);
     ASSERT_LT(picked[k], 200000);
-    if (k > 0) ASSERT_GT(picked[k], picked[k - 1]);
+    if (k > 0) {
+      ASSERT_GT(picked[k], picked[k - 1]);
+    }
     ++per_segment[picked[k] % 100];
   }
   // Every position around the ring is used, none by more than 3 times its share.

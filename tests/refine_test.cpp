@@ -304,6 +304,7 @@ TEST(Refine, WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint) {
   FitOptions o;
   o.handles = 1;
   o.vertex_transforms.normal_weight = 0;
+  o.closest_flat.lbfgs_memory = 0;  // the conditions of the fuzzer's find (the alternation without extrapolation)
   o.closest_flat.extrapolate = false;
   o.refine.rigid = true;
   o.refine.max_iterations = 4;

@@ -6,9 +6,10 @@
 /// The flat is the affine hull of H points, the columns of W (12P by H). A vertex with affine coordinates z_i
 /// (1ᵀz_i = 1) on the flat has transform W z_i, and the energy is the skinning error with unconstrained weights:
 ///   E(W, z) = Σ_i ω_i |V̄_i W z_i − v'_i|²,   V̄_i = I_{3P} ⊗ v̄_iᵀ  (3P by 12P),   v'_i ∈ R^{3P}.
-/// It is minimised by alternating the exact local step (every z_i by a KKT solve) and the exact global step (W from
-/// one 4H by 4H system with 3P right-hand sides), as in the paper, with an extrapolation that accepts a longer step
-/// along the global step's direction whenever it lowers the energy.
+/// The paper minimises it by alternating the exact local step (every z_i by a KKT solve) and the exact global step (W
+/// from one 4H by 4H system with 3P right-hand sides). By default hyperskin instead minimises the variable-projection
+/// energy E(W) = min_z E(W, z) by L-BFGS: every iteration still costs one local step and one global-step assembly (its
+/// gradient), but it learns the curvature that couples W and z, which the alternation crawls along.
 
 #include <hyperskin/progress.h>
 #include <hyperskin/types.h>
@@ -24,8 +25,10 @@ struct ClosestFlatOptions {
   /// Most local/global iterations. Range [0, 100000].
   int max_iterations = 300;
   /// Stop when the energy falls by less than this fraction of itself over `tolerance_window` iterations (the default
-  /// stops once an iteration gains less than about 0.2 %).
-  double relative_tolerance = 2e-2;
+  /// stops once an iteration gains less than about 0.5 %). Smaller values keep going for a lower error: with L-BFGS
+  /// the energy still falls steadily long after this on meshes with few poses (cat-poses H=25: E_RMS 0.045 at the
+  /// default in 0.7 s of Step 2, 0.037 at 2e-2 in 1.2 s), where the alternation had long stalled.
+  double relative_tolerance = 5e-2;
   int tolerance_window = 10;  ///< see relative_tolerance. Range [1, 100].
   /// Weight each vertex by the smallest singular value of its H by H matrix Q_i = A_iᵀA_i (the authors' ssv:weighted
   /// strategy), so that poorly determined vertices count less while the flat is far off. Off by default: measured on
@@ -37,15 +40,21 @@ struct ClosestFlatOptions {
   bool unweighted_finish = true;
   /// Re-normalise W's columns to unit distance from their centroid after every global step (keeps it conditioned).
   bool normalize_columns = true;
-  /// Try a longer step W_old + s·(W_new − W_old) (s > 1, adapted) after every global step; keep it if it lowers the
-  /// energy. Same fixed points as the plain alternation, many fewer iterations.
+  /// L-BFGS (Nocedal 1980) on the unweighted energy over this many past iterations, preconditioned by the global
+  /// step, so that with no history its step is the alternation's. 0 = the alternation (with `extrapolate` or
+  /// `anderson_depth`), which the weighted phase always uses. Measured against the extrapolated alternation (E_RMS of
+  /// the rig, both at relative_tolerance 2e-2): horse-gallop H=30 0.086 against 0.109, cat-poses H=25 0.037 against
+  /// 0.080, pcow H=18 2.034 against 2.088. Range [0, 100].
+  int lbfgs_memory = 5;
+  /// With lbfgs_memory = 0: try a longer step W_old + s·(W_new − W_old) (s > 1, adapted) after every global step;
+  /// keep it if it lowers the energy. Same fixed points as the plain alternation, many fewer iterations.
   bool extrapolate = true;
-  /// Anderson acceleration (Walker and Ni 2011) over this many past iterations, instead of the extrapolation: each
-  /// iteration tries the combination of the last global steps that best cancels their changes, and keeps it only if
-  /// it lowers the energy (else the plain step, and the history restarts). 0 = off (then `extrapolate` applies).
-  /// Off by default because it is not better everywhere: measured with depth 6 (E_RMS of the fitted rig, default
-  /// options otherwise) it gives horse-gallop H=30 0.0945 against 0.1091 and pcow H=18 2.051 against 2.088, but
-  /// cat-poses H=25 0.141 against 0.092, horse-gallop H=10 2.022 against 1.977 and the cube H=8 0.074 against 0.0011. Range [0, 50].
+  /// With lbfgs_memory = 0: Anderson acceleration (Walker and Ni 2011) over this many past iterations, instead of the
+  /// extrapolation. Each iteration tries the combination of the last global steps that best cancels their changes, and
+  /// keeps it only if it lowers the energy (else the plain step, and the history restarts). 0 = off (then
+  /// `extrapolate` applies). Measured with depth 6 against the extrapolation (E_RMS of the rig, previous release) it
+  /// gives horse-gallop H=30 0.0945 against 0.1091 and pcow H=18 2.051 against 2.088, but cat-poses H=25 0.141
+  /// against 0.092, horse-gallop H=10 2.022 against 1.977 and the cube H=8 0.074 against 0.0011. Range [0, 50].
   int anderson_depth = 0;
   /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on a subset,
   /// then continue on all of them from that flat. The subset has max(this many, N/10) vertices picked by stratified

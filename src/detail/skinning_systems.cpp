@@ -55,9 +55,9 @@ void VertexSystems::lane_inputs(const Eigen::MatrixXd& vbar, const Eigen::Matrix
   projections.noalias() = poses.middleCols(b, count).transpose() * wcat_;  // column a·H + j: T^(a)_jᵀ v'_i
   products.resize(rows, 10);
   for (int k = 0; k < 10; ++k)
-    products.col(k).head(count) = (vbar.row(pairs_[k].first).segment(b, count).array() *
-                                   vbar.row(pairs_[k].second).segment(b, count).array())
-                                      .transpose();
+    products.col(k).head(count) =
+        (vbar.row(pairs_[k].first).segment(b, count).array() * vbar.row(pairs_[k].second).segment(b, count).array())
+            .transpose();
   l_lanes.resize(rows, H);
   for (int j = 0; j < H; ++j) {
     auto l = l_lanes.col(j).head(count).array();
@@ -86,7 +86,7 @@ void VertexSystems::lane_matrices(const Eigen::MatrixXd& products, int first, do
     }
 }
 
-Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
+TransformSystem transform_system(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) {
   const int n = static_cast<int>(coords.cols()), H = static_cast<int>(coords.rows());
   const int rows = static_cast<int>(poses.rows()), m = 4 * H;
@@ -98,53 +98,65 @@ Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::Matri
       return *this;
     }
   };
-  // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ c_i (4H): the normal equations of all 3P rows.
-  // S's block (a, b) is Σ_i ω_i v̄_ia v̄_ib c_i c_iᵀ: 10 symmetric H by H products (lower triangles only) instead of
-  // one 4H by 4H product, a third of the arithmetic. lhs holds them side by side (H by 10H) until the end.
-  static constexpr std::array<std::pair<int, int>, 10> pairs = {
-      {{0, 0}, {0, 1}, {0, 2}, {0, 3}, {1, 1}, {1, 2}, {1, 3}, {2, 2}, {2, 3}, {3, 3}}};
+  // S = Σ ω_i k_i k_iᵀ and B = Σ ω_i k_i v'_iᵀ with k_i = v̄_i ⊗ c_i (4H): the normal equations of all 3P rows. S is
+  // one symmetric rank update per block with the columns √ω_i k_i (lower triangle only). Measured on cat-poses H=25,
+  // 100 Step-2 iterations on 2 threads: 0.60 s, against 0.66 s for S from its 10 distinct H by H blocks (a third of
+  // the arithmetic, but ten small triangular products).
+  const bool weighted = omega.size() > 0;
   Sums sums = parallel_block_sum<Sums>(
       n, kVertexBlock,
       [&] {
-        return Sums{Eigen::MatrixXd::Zero(H, 10 * H), Eigen::MatrixXd::Zero(m, rows)};
+        return Sums{Eigen::MatrixXd::Zero(m, m), Eigen::MatrixXd::Zero(m, rows)};
       },
       [&](int b, int e, Sums& out) {
-        thread_local Eigen::MatrixXd kw, scaled;  // kept across blocks (see VertexSystems::compute)
+        thread_local Eigen::MatrixXd kw;  // kept across blocks (see VertexSystems::compute)
+        thread_local Eigen::ArrayXd root;
         const int count = e - b;
         const auto c = coords.middleCols(b, count);
         kw.resize(m, count);
+        if (weighted) root = omega.segment(b, count).array().sqrt();
         for (int a = 0; a < 4; ++a) {
-          const Eigen::ArrayXd s = omega.size() > 0 ? (omega.segment(b, count).array() *
-                                                       vbar.row(a).segment(b, count).transpose().array())
-                                                          .eval()
-                                                    : vbar.row(a).segment(b, count).transpose().array().eval();
-          kw.middleRows(a * H, H) = c * s.matrix().asDiagonal();
+          const auto va = vbar.row(a).segment(b, count).transpose().array();
+          if (weighted)
+            kw.middleRows(a * H, H) = c * (root * va).matrix().asDiagonal();
+          else
+            kw.middleRows(a * H, H) = c * va.matrix().asDiagonal();
         }
-        for (int t = 0; t < 10; ++t) {
-          const auto [a, bb] = pairs[t];
-          // ω_i v̄_ia v̄_ib c_i = (ω_i v̄_ia c_i) v̄_ib
-          scaled = kw.middleRows(a * H, H) * vbar.row(bb).segment(b, count).transpose().asDiagonal();
-          out.lhs.middleCols(t * H, H).triangularView<Eigen::Lower>() += scaled * c.transpose();
-        }
-        out.rhs.noalias() += kw * poses.middleCols(b, count).transpose();
+        out.lhs.selfadjointView<Eigen::Lower>().rankUpdate(kw);
+        if (weighted)
+          out.rhs.noalias() += kw * (poses.middleCols(b, count) * root.matrix().asDiagonal()).transpose();
+        else
+          out.rhs.noalias() += kw * poses.middleCols(b, count).transpose();
       });
-  {  // the 4H by 4H matrix from its 10 lower-triangular blocks
-    Eigen::MatrixXd full(m, m);
-    for (int t = 0; t < 10; ++t) {
-      const auto [a, bb] = pairs[t];
-      const Eigen::MatrixXd block = sums.lhs.middleCols(t * H, H).selfadjointView<Eigen::Lower>();
-      full.block(a * H, bb * H, H, H) = block;
-      full.block(bb * H, a * H, H, H) = block.transpose();
-    }
+  {
+    Eigen::MatrixXd full = sums.lhs.selfadjointView<Eigen::Lower>();
     sums.lhs = std::move(full);
   }
   const double ridge = 1e-13 * sums.lhs.trace() / m + 1e-300;
   sums.lhs.diagonal().array() += ridge;
-  const Eigen::MatrixXd x = sums.lhs.llt().solve(sums.rhs);  // 4H by 3P
+  return {std::move(sums.lhs), std::move(sums.rhs)};
+}
+
+Eigen::MatrixXd stacked_transforms(const Eigen::MatrixXd& transforms) {
+  const int H = static_cast<int>(transforms.cols()), rows = static_cast<int>(transforms.rows() / 4);
+  Eigen::MatrixXd x(4 * H, rows);
+  for (int r = 0; r < rows; ++r)
+    for (int a = 0; a < 4; ++a) x.block(a * H, r, H, 1) = transforms.row(4 * r + a).transpose();
+  return x;
+}
+
+Eigen::MatrixXd unstacked_transforms(const Eigen::MatrixXd& x) {
+  const int H = static_cast<int>(x.rows() / 4), rows = static_cast<int>(x.cols());
   Eigen::MatrixXd transforms(4 * rows, H);
   for (int r = 0; r < rows; ++r)
     for (int a = 0; a < 4; ++a) transforms.row(4 * r + a) = x.block(a * H, r, H, 1).transpose();
   return transforms;
+}
+
+Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) {
+  const TransformSystem system = transform_system(vbar, poses, coords, omega);
+  return unstacked_transforms(system.lhs.llt().solve(system.rhs));
 }
 
 }  // namespace hyperskin::detail

@@ -6,10 +6,10 @@
 /// For fixed coefficients it is one linear least-squares problem in T (solve_transforms).
 
 #include <Eigen/Core>
-
-#include "lane_cholesky.h"
 #include <array>
 #include <utility>
+
+#include "lane_cholesky.h"
 
 namespace hyperskin::detail {
 
@@ -32,7 +32,8 @@ class VertexSystems {
                Eigen::MatrixXd& l_all) const;
 
   /// The same systems with the vertex index innermost (the layout of lane_cholesky.h), in two parts: per-vertex
-  /// inputs for vertices b..e−1, then Q for one group of lanes at a time (so that each group's matrices are contiguous).
+  /// inputs for vertices b..e−1, then Q for one group of lanes at a time (so that each group's matrices are
+  /// contiguous).
   /// @param[in]  rows      ≥ e − b: rows past e − b repeat vertex b (padding to whole groups of lanes)
   /// @param[out] products  rows by 10: v̄_ia v̄_ib for the 10 pairs a ≤ b
   /// @param[out] l_lanes   rows by H: row i−b is ℓ_iᵀ
@@ -45,11 +46,25 @@ class VertexSystems {
 
  private:
   int h_;
-  Eigen::MatrixXd gram_;  // H² by 10: column t is the symmetrised T^(a)ᵀT^(b) of pair t = (a ≤ b)
+  Eigen::MatrixXd gram_;    // H² by 10: column t is the symmetrised T^(a)ᵀT^(b) of pair t = (a ≤ b)
   Eigen::MatrixXd gram_t_;  // 10 by H²: gram_ transposed (each entry's 10 terms contiguous)
-  Eigen::MatrixXd wcat_;  // 3P by 4H: [T^(0) T^(1) T^(2) T^(3)]
+  Eigen::MatrixXd wcat_;    // 3P by 4H: [T^(0) T^(1) T^(2) T^(3)]
   std::array<std::pair<int, int>, 10> pairs_;
 };
+
+/// The normal equations of the transforms for fixed coefficients, in the stacked layout x (4H by 3P: entry (a·H + j,
+/// r) is T(4r + a, j)): E(x) = Σ_r x_rᵀ lhs x_r − 2 x_rᵀ rhs_r + const, one 4H by 4H matrix shared by all 3P rows
+/// (ridge included, see solve_transforms). Its gradient is 2(lhs·x − rhs).
+struct TransformSystem {
+  Eigen::MatrixXd lhs;  ///< 4H by 4H: Σ_i ω_i k_i k_iᵀ with k_i = v̄_i ⊗ c_i
+  Eigen::MatrixXd rhs;  ///< 4H by 3P: Σ_i ω_i k_i v'_iᵀ
+};
+TransformSystem transform_system(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega);
+
+/// 12P by H transforms (the Rig layout) ↔ the stacked 4H by 3P layout of TransformSystem.
+Eigen::MatrixXd stacked_transforms(const Eigen::MatrixXd& transforms);
+Eigen::MatrixXd unstacked_transforms(const Eigen::MatrixXd& x);
 
 /// The transforms minimising Σ_i ω_i |Σ_j c_ji T_j v̄_i − v'_i|²: the normal equations of all 3P rows share one 4H by
 /// 4H matrix, so this is one Cholesky solve with 3P right-hand sides (a tiny ridge keeps a rank-deficient system,
