@@ -59,6 +59,7 @@ struct TransformSystem {
   Eigen::MatrixXd lhs;  ///< 4H by 4H: Σ_i ω_i k_i k_iᵀ with k_i = v̄_i ⊗ c_i
   Eigen::MatrixXd rhs;  ///< 4H by 3P: Σ_i ω_i k_i v'_iᵀ
 };
+/// @param vbar, poses, coords, omega  as for solve_transforms (omega: N weights ≥ 0, or empty for all ones)
 TransformSystem transform_system(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega);
 
