@@ -1,6 +1,6 @@
 #pragma once
 /// @file commands.h
-/// The CLI's commands. Each returns the process exit code; all I/O and printing of hyperskin happens here.
+/// The CLI's commands. Each returns the process exit code; all of the CLI's printing happens in app/.
 
 #include <hyperskin/fit.h>
 #include <hyperskin/synthetic.h>
@@ -8,21 +8,14 @@
 #include <string>
 #include <vector>
 
+#include "progress_printer.h"
+
 namespace hyperskin::app {
 
-/// Exit codes, one per class of error (documented in --help and the README).
-enum ExitCode : int {
-  kOk = 0,
-  kUsage = 2,         ///< bad command line or option value
-  kInvalidInput = 3,  ///< malformed or inconsistent input files
-  kIoError = 4,       ///< a file or directory could not be read or written
-  kNumerical = 5,     ///< a solve failed
-  kInterrupted = 130  ///< Ctrl-C
-};
-
+/// What every command takes.
 struct CommonArgs {
-  int threads = 0;  ///< 0 = all cores
-  bool quiet = false;
+  Verbosity verbosity = Verbosity::normal;
+  int threads = 0;  ///< for eval and example (fit has its own, in FitOptions)
 };
 
 struct FitArgs {
@@ -31,15 +24,16 @@ struct FitArgs {
   std::string out;                 ///< output directory
   bool write_poses = false;
   bool force = false;
-  bool no_refine = false;  ///< --no-refine: options.refine.max_iterations = 0
-  std::string gltf;        ///< --gltf FILE.glb; empty = none
-  double time_limit = 0;  ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
-  FitOptions options;
+  std::string gltf;              ///< --gltf FILE.glb; empty = none
+  double time_limit = 0;         ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
+  std::string preset;            ///< the preset the options started from ("" = none)
+  FitOptions options;            ///< the preset's options with the flags given applied
+  std::string command_line;      ///< for report.json
 };
 
 struct EvalArgs {
   std::string rest;
-  std::string rig;  ///< directory with weights.npy and transforms.npy
+  std::string rig;  ///< a rig directory, a DMAT rig directory or a skin.txt file (io/rig.h)
   std::vector<std::string> poses;
   bool json = false;
 };

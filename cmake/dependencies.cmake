@@ -6,9 +6,10 @@ pkg_check_modules(CLP REQUIRED IMPORTED_TARGET clp)
 # glTF export (src/io/gltf.cpp). Debian builds tinygltf as a shared library (see its README.Debian), so no
 # TINYGLTF_IMPLEMENTATION and no stb / nlohmann-json include paths are needed here.
 find_package(TinyGLTF REQUIRED)
+# report.json (src/io/report.cpp).
+find_package(nlohmann_json 3.10 REQUIRED)
 if(HYPERSKIN_BUILD_APP OR HYPERSKIN_BUILD_TESTS OR HYPERSKIN_BUILD_BENCH)
   find_package(CLI11 REQUIRED)
-  find_package(nlohmann_json 3.10 REQUIRED)
 endif()
 if(HYPERSKIN_BUILD_TESTS)
   find_package(GTest REQUIRED)

@@ -3,10 +3,10 @@
 ///
 /// Layout of the input (missing bytes read as 0):
 ///   byte 0  H = 1 + b % 4                 byte 1  P = 1 + b % 3            byte 2  N = 1 + b % 20
-///   byte 3  flags: 1 normal_weight 0, 2 weight_by_min_singular,
-///           4 no extrapolation, 8 start_fraction 0.5,
+///   byte 3  flags: 1 normal_weight 0, 2 weight_by_min_singular (the authors' energy),
+///           4 the alternation (lbfgs_memory 0), 8 start_fraction 0.5,
 ///           16 poses are rest + small offsets (else free), 32 raw face indices (may be out of range),
-///           64 no column normalisation, 128 one coordinate becomes NaN or infinite
+///           64 the "paper" preset's options for Steps 1-2, 128 one coordinate becomes NaN or infinite
 ///   byte 4  F = b % (2N + 1) triangles (0: a point cloud)
 ///   byte 5  refinement: bits 0-1 passes 0, 1, 2 or 4; 4 rigid; 8 solve_rest; bits 4-5 max_influences 0..3;
 ///           64 smoothness 1; 128 Step 2's coarse phase on 4 vertices
@@ -80,13 +80,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       animation.poses((which - 3 * N) % (3 * P), (which - 3 * N) / (3 * P)) = bad;
   }
 
-  FitOptions options;
+  FitOptions options = (flags & 64) ? fit_preset("paper") : FitOptions{};
   options.handles = H;
   options.vertex_transforms.normal_weight = (flags & 1) ? 0.0 : 1.0;
   options.closest_flat.weight_by_min_singular = (flags & 2) != 0;
-  options.closest_flat.extrapolate = (flags & 4) == 0;
+  options.closest_flat.lbfgs_memory = (flags & 4) ? 0 : 5;
   options.closest_flat.start_fraction = (flags & 8) ? 0.5 : 0.0;
-  options.closest_flat.normalize_columns = (flags & 64) == 0;
   options.closest_flat.start_trial_iterations = 2;
   options.closest_flat.max_iterations = 8;
   options.closest_flat.tolerance_window = 2;

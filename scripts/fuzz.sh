@@ -22,7 +22,7 @@ fi
 seconds="${1:-12}"
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_fit)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_fit)
 
 build=build-fuzz
 cxx="${HYPERSKIN_FUZZ_CXX:-clang++-14}"

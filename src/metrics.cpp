@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "detail/parallel.h"
-#include "detail/skinning_systems.h"
+#include "detail/skinning_kernel.h"
 
 namespace hyperskin {
 
@@ -18,8 +18,8 @@ Metrics block_metrics(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
   const int n = static_cast<int>(poses.cols()), P = static_cast<int>(poses.rows() / 3);
   Metrics m;
   // Distances are measured in diagonals before they are squared, so that coordinates beyond 1e154 (or below 1e-154)
-  // neither overflow nor underflow; stableNorm for the same reason.
-  m.diagonal = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).stableNorm();
+  // neither overflow nor underflow.
+  m.diagonal = bounding_box_diagonal(rest);
   const double d = m.diagonal > 0 ? m.diagonal : 1.0;
   const Eigen::VectorXd centroids = poses.rowwise().mean();  // 3P: every pose's centroid
   struct Sums {
@@ -43,14 +43,24 @@ Metrics block_metrics(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
           out.max_distance = std::max(out.max_distance, dist.maxCoeff());
         }
       });
-  m.e_rms = 1000.0 * std::sqrt(sums.squared / (3.0 * n * P)) * 2.0;
+  m.e_rms = e_rms_from_squared_error(sums.squared, n, P, 1.0);  // the sums are in diagonals already
   m.kg_error = sums.spread > 0 ? 100.0 * std::sqrt(sums.squared / sums.spread) : 0.0;
   m.mean_distance = sums.distance_sum / (static_cast<double>(n) * P);
+  m.rms_distance = std::sqrt(sums.squared / (static_cast<double>(n) * P));
   m.max_distance = sums.max_distance;
   return m;
 }
 
 }  // namespace
+
+double bounding_box_diagonal(const Eigen::MatrixXd& positions) {
+  if (positions.rows() == 0) return 0;
+  return (positions.colwise().maxCoeff() - positions.colwise().minCoeff()).stableNorm();
+}
+
+double e_rms_from_squared_error(double squared_error, int vertices, int poses, double diagonal) {
+  return 1000.0 * std::sqrt(squared_error / (3.0 * vertices * poses)) * 2.0 / diagonal;
+}
 
 Metrics compare_animations(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
                            const Eigen::MatrixXd& reconstructed) {
@@ -67,14 +77,8 @@ Metrics compare_to_rig(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses
       skin_rest.rows() != n || skin_rest.cols() != 3 || rig.transforms.cols() != rig.weights.cols())
     throw Error(ErrorCode::InvalidArgument, "compare_to_rig: the animation and the rig have different sizes");
   return block_metrics(rest, poses, [&](int b, int e) {
-    // As skin(): blend the 12P vectors of the block's vertices, then apply each vertex's blended 3x4 per pose.
-    const Eigen::MatrixXd blended = rig.transforms * rig.weights.middleRows(b, e - b).transpose();  // 12P by block
-    Eigen::MatrixXd out(3 * P, e - b);
-    for (int i = b; i < e; ++i) {
-      const Eigen::Vector4d v(skin_rest(i, 0), skin_rest(i, 1), skin_rest(i, 2), 1.0);
-      for (int r = 0; r < 3 * P; ++r) out(r, i - b) = blended.block<4, 1>(4 * r, i - b).dot(v);
-    }
-    return out;
+    return detail::skin_block(rig.transforms, rig.weights.middleRows(b, e - b).transpose(),
+                              [&](Eigen::Index k) { return skin_rest.row(b + k).transpose(); });
   });
 }
 

@@ -69,10 +69,9 @@ SyntheticAnimation make_synthetic_animation(const SyntheticOptions& o) {
       const Eigen::Vector3d c = centres.row(j).transpose();
       const Eigen::Vector3d shift(0.2 * uniform(rng), 0.2 * uniform(rng), 0.2 * uniform(rng));
       const Eigen::Vector3d translation = c - linear * c + shift;
-      for (int k = 0; k < 3; ++k) {
-        for (int c2 = 0; c2 < 3; ++c2) out.truth.transforms(12 * p + 4 * k + c2, j) = linear(k, c2);
-        out.truth.transforms(12 * p + 4 * k + 3, j) = translation(k);
-      }
+      Eigen::Matrix<double, 3, 4> t;
+      t << linear, translation;
+      out.truth.set_transform(p, j, t);
     }
 
   anim.poses = skin(anim.rest, out.truth);

@@ -9,16 +9,20 @@ function(hyperskin_test name)
     target_compile_definitions(${name} PRIVATE HYPERSKIN_CLI="$<TARGET_FILE:hyperskin>")
   endif()
   target_compile_options(${name} PRIVATE ${HYPERSKIN_WARNINGS})
+  hyperskin_cpu_flags(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(t obj_test npy_test dmat_test skin_txt_test fit_test simplex_test closest_flat_test vertex_transforms_test metrics_test refine_test cli_test
-    cli_input_test)
+foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test fit_test simplex_test closest_flat_test
+    vertex_transforms_test metrics_test refine_test cli_test cli_input_test)
   hyperskin_test(${t})
 endforeach()
 
-# Step 2's test also checks the global step's normal equations, an internal header.
-target_include_directories(closest_flat_test PRIVATE ${CMAKE_SOURCE_DIR}/src)
+# Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers.
+target_include_directories(closest_flat_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(simplex_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
+# report.json is parsed back.
+target_link_libraries(rig_io_test PRIVATE nlohmann_json::nlohmann_json)
 
 # glTF export: reads the files back with tinygltf, and runs the Khronos validator (tools/gltf-validate, installed by
 # scripts/install-deps.sh) with node; that case skips itself when node or the validator is missing.
@@ -27,5 +31,15 @@ hyperskin_test(gltf_test)
 target_link_libraries(gltf_test PRIVATE TinyGLTF::TinyGLTF)
 foreach(t gltf_test cli_test)
   target_compile_definitions(${t} PRIVATE HYPERSKIN_NODE="${HYPERSKIN_NODE}"
-    HYPERSKIN_GLTF_VALIDATOR="${CMAKE_SOURCE_DIR}/tools/gltf-validate/validate.mjs")
+    HYPERSKIN_GLTF_VALIDATOR="${PROJECT_SOURCE_DIR}/tools/gltf-validate/validate.mjs")
 endforeach()
+
+# The installed package, used by a separate project (tests/consumer): cmake --install into a fresh prefix, then
+# configure, build and run the consumer against it. Not in sanitized builds (the consumer would need the sanitizer
+# runtimes too).
+if(NOT HYPERSKIN_SANITIZE)
+  add_test(NAME InstalledPackage.ConsumerProjectBuildsAndRuns
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/consumer
+            ${CMAKE_CURRENT_BINARY_DIR}/consumer-work)
+  set_tests_properties(InstalledPackage.ConsumerProjectBuildsAndRuns PROPERTIES TIMEOUT 600)
+endif()

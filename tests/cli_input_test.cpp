@@ -25,14 +25,8 @@ using hyperskin::io::ObjMesh;
 namespace {
 
 using hyperskin::test::q;
+using hyperskin::test::read_text;
 using hyperskin::test::RunResult;
-
-std::string read_text(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 
 void write_text(const fs::path& p, const std::string& text) {
   fs::create_directories(p.parent_path());
@@ -347,6 +341,7 @@ INSTANTIATE_TEST_SUITE_P(Issue5Item1, CliBadInput, ::testing::ValuesIn(kBadInput
 struct Prepared {
   std::string args;  // the fit's input files ("--rest REST POSES...")
   int vertices = kVertices, poses = kPoses, handles = 2;
+  int fitted_handles = 0;  // the handles the rig has, if fewer than asked for (0 = handles)
 };
 
 struct WarnedInput {
@@ -389,10 +384,10 @@ const WarnedInput kWarnedInputs[] = {
        return Prepared{t.example_inputs() + " " + q(t.rest()), kVertices, kPoses + 1};
      }},
     {"MoreHandlesThanThePosesDetermine",
-     {"--handles 11 is more than the 10 handles that 3 poses can tell apart (3P + 1)", "Try --handles 10 or fewer."},
+     {"11 handles are more than the 10 that 3 poses can tell apart (3P + 1", "fitted 10 handles"},
      5.0,
      [](CliInput& t) {
-       return Prepared{t.example_inputs(), kVertices, kPoses, 11};
+       return Prepared{t.example_inputs(), kVertices, kPoses, 11, 10};
      }},
     // Item 2: degenerate but legal animations.
     {"SinglePose",
@@ -417,7 +412,7 @@ const WarnedInput kWarnedInputs[] = {
      }},
     // With more handles the fit is as exact, and a warning says that one handle would do.
     {"RigidBodyAnimationWithThreeHandles",
-     {"every pose is one rigid motion of the rest pose", "one handle is enough (--handles 1)"},
+     {"every pose is one rigid motion of the rest pose", "one handle is enough"},
      1e-4,
      [](CliInput& t) {
        return Prepared{rigid_body_animation(t), kVertices, kPoses, 3};
@@ -500,11 +495,12 @@ const WarnedInput kWarnedInputs[] = {
        return Prepared{t.write_animation("cloud", t.example_rest().vertices, Eigen::MatrixXi(0, 3), t.example_poses())};
      }},
     {"VeryManyHandlesForASmallMesh",
-     {"--handles 12 is more than the 10 handles", "Try --handles 10 or fewer."},
+     {"12 handles are more than the 10", "fitted 10 handles"},
      1.0,
      [](CliInput& t) {  // H = N = 12
        EXPECT_EQ(t.run("example -q " + q(t.dir() / "small") + " --bones 2 --poses 3 --rings 3 --segments 4").code, 0);
-       return Prepared{"--rest " + q(t.dir() / "small/rest.obj") + " " + q(t.dir() / "small/poses"), 12, kPoses, 12};
+       return Prepared{"--rest " + q(t.dir() / "small/rest.obj") + " " + q(t.dir() / "small/poses"), 12, kPoses, 12,
+                       10};
      }},
 };
 
@@ -532,14 +528,15 @@ TEST_P(CliWarnedInput, WritesARigAndWarns) {
 
   const auto w = hyperskin::io::read_npy((out / "weights.npy").string());
   const auto tr = hyperskin::io::read_npy((out / "transforms.npy").string());
-  EXPECT_EQ(w.shape, (std::vector<std::int64_t>{in.vertices, in.handles}));
-  EXPECT_EQ(tr.shape, (std::vector<std::int64_t>{in.poses, in.handles, 3, 4}));
+  const int H = in.fitted_handles > 0 ? in.fitted_handles : in.handles;
+  EXPECT_EQ(w.shape, (std::vector<std::int64_t>{in.vertices, H}));
+  EXPECT_EQ(tr.shape, (std::vector<std::int64_t>{in.poses, H, 3, 4}));
   EXPECT_TRUE(std::all_of(w.data.begin(), w.data.end(), [](double x) { return std::isfinite(x); }));
   EXPECT_TRUE(std::all_of(tr.data.begin(), tr.data.end(), [](double x) { return std::isfinite(x); }));
-  for (size_t i = 0; i + in.handles <= w.data.size(); i += in.handles) {
+  for (size_t i = 0; i + H <= w.data.size(); i += H) {
     double sum = 0;
-    for (int j = 0; j < in.handles; ++j) sum += w.data[i + j];
-    ASSERT_NEAR(sum, 1.0, 1e-6) << "weights of vertex " << i / in.handles;
+    for (int j = 0; j < H; ++j) sum += w.data[i + j];
+    ASSERT_NEAR(sum, 1.0, 1e-6) << "weights of vertex " << i / H;
   }
   EXPECT_TRUE(fs::exists(out / "skin.txt"));
   EXPECT_LE(reported_e_rms(out), c.max_e_rms);

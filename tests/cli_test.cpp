@@ -1,7 +1,9 @@
 // End-to-end tests of the command-line tool: outputs, and bad input giving a clear error, its exit code and no output.
 #include <gtest/gtest.h>
+#include <hyperskin/fit.h>
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
+#include <hyperskin/version.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -137,26 +139,39 @@ TEST_F(Cli, TimeLimitWritesTheBestRigSoFarWithAWarning) {
   EXPECT_EQ(w.shape, (std::vector<std::int64_t>{48 * 24, 3}));
 }
 
-TEST_F(Cli, TooManyHandlesForThePosesGivesAWarningWithASuggestion) {
-  // 5 poses determine at most 3·5 + 1 = 16 handles.
+TEST_F(Cli, TooManyHandlesForThePosesAreReducedWithAWarning) {
+  // 5 poses determine at most 3·5 + 1 = 16 handles: 300 would take minutes and could not help.
   const fs::path out = dir_ / "rig";
-  const RunResult r = run("fit --rest " + q(dir_ / "anim/rest.obj") + " -H 17 -o " + q(out) + " --flat-max-iters 3 " +
+  const auto started = std::chrono::steady_clock::now();
+  const RunResult r = run("fit --rest " + q(dir_ / "anim/rest.obj") + " -H 300 -o " + q(out) + " " +
                           q(dir_ / "anim/poses"));
   EXPECT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.err.find("Try --handles 16"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("300 handles are more than the 16 that 5 poses can tell apart"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("fitted 16 handles"), std::string::npos) << r.err;
+  const auto w = hyperskin::io::read_npy((out / "weights.npy").string());
+  EXPECT_EQ(w.shape, (std::vector<std::int64_t>{48 * 24, 16}));
+  // Not a timing assertion: a bound far above the seconds this takes, against the minutes it took before.
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(), 120.0);
 }
 
-TEST_F(Cli, HelpDocumentsEveryFitOption) {
-  const fs::path help = dir_ / "help.txt";
-  ASSERT_EQ(std::system((std::string(HYPERSKIN_CLI) + " fit --help > " + q(help)).c_str()), 0);
-  std::ifstream f(help);
-  std::stringstream s;
-  s << f.rdbuf();
-  for (const char* opt :
-       {"--rest", "--handles", "--out", "--write-poses", "--flat-max-iters", "--flat-tol", "--simplex-max-sweeps",
-        "--normal-weight", "--start-fraction", "--time-limit", "--threads", "--quiet", "--refine-iters", "--no-refine",
-        "--max-influences", "--rigid", "--smooth", "--solve-rest", "--gltf", "--lbfgs", "--anderson"})
-    EXPECT_NE(s.str().find(opt), std::string::npos) << opt;
+TEST_F(Cli, VersionAndGroupedHelp) {
+  const fs::path text = dir_ / "out.txt";
+  ASSERT_EQ(std::system((std::string(HYPERSKIN_CLI) + " --version > " + q(text)).c_str()), 0);
+  EXPECT_EQ(hyperskin::test::read_text(text), "hyperskin " HYPERSKIN_VERSION "\n");
+  ASSERT_EQ(std::system((std::string(HYPERSKIN_CLI) + " fit --help > " + q(text)).c_str()), 0);
+  const std::string help = hyperskin::test::read_text(text);
+  // The groups, in this order, and no CLI11 artefacts of bool defaults.
+  size_t at = 0;
+  for (const char* group : {"Basics:", "Outputs:", "Game-engine rigs:", "Solver (advanced):"}) {
+    const size_t found = help.find(group, at);
+    EXPECT_NE(found, std::string::npos) << group << " in\n" << help;
+    at = found == std::string::npos ? at : found;
+  }
+  EXPECT_EQ(help.find("{false}"), std::string::npos) << help;
+  EXPECT_EQ(help.find("{true}"), std::string::npos) << help;
+  for (const char* flag : {"--rest", "--out", "--write-poses", "--force", "--gltf", "--time-limit", "--quiet",
+                           "--verbose", "--preset"})
+    EXPECT_NE(help.find(flag), std::string::npos) << flag;
 }
 
 TEST_F(Cli, RigidSparseFitWritesAGltfThatTheValidatorAccepts) {
@@ -193,15 +208,27 @@ TEST_F(Cli, GltfWithoutRigidIsAUsageErrorAndWritesNothing) {
 
 TEST_F(Cli, RefinementOptionsOutOfRangeAreUsageErrors) {
   const fs::path out = dir_ / "rig";
-  RunResult r = run(fit_args(out) + " --max-influences 4");  // H = 3
+  RunResult r = run(fit_args(out) + " --max-influences -1");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.err.find("--max-influences 4 is more than --handles 3"), std::string::npos) << r.err;
-  r = run(fit_args(out) + " --rigid --no-refine");
+  EXPECT_NE(r.err.find("--max-influences must be at least 0 (got -1)"), std::string::npos) << r.err;
+  r = run(fit_args(out) + " --rigid --refine-iters 0");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.err.find("drop --no-refine"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--rigid works inside the refinement, which --refine-iters 0 turns off"), std::string::npos)
+      << r.err;
   r = run(fit_args(out) + " --smooth -1");
   EXPECT_EQ(r.code, 2);
+  r = run(fit_args(out) + " --threads 100000");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--threads must be in [0, 1024] (got 100000)"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
+}
+
+TEST_F(Cli, MoreInfluencesThanHandlesMeansNoLimit) {
+  // As in Dem Bones and every engine: -K 8 with 3 handles is the dense rig, not an error.
+  const fs::path limited = dir_ / "k8", dense = dir_ / "dense";
+  ASSERT_EQ(run(fit_args(limited) + " -K 8").code, 0);
+  ASSERT_EQ(run(fit_args(dense)).code, 0);
+  EXPECT_EQ(hyperskin::test::read_text(limited / "weights.npy"), hyperskin::test::read_text(dense / "weights.npy"));
 }
 
 /// True if `dir` holds an entry whose name starts with '.' (a staging directory or file left behind).
@@ -281,4 +308,88 @@ TEST_F(Cli, OutputFilesAreBitIdenticalAcrossRunsAndThreadCounts) {
   };
   for (const char* file : {"weights.npy", "transforms.npy"})
     for (const char* other : {"b", "c"}) EXPECT_EQ(bytes(dir_ / "a" / file), bytes(dir_ / other / file)) << file;
+}
+
+TEST_F(Cli, EveryDeclaredOptionIsInTheHelpWithItsDefaultAndInTheReport) {
+  // Walks the library's declarations (options.h): nothing a user can set is missing from --help or report.json.
+  const fs::path text = dir_ / "help.txt", out = dir_ / "rig";
+  ASSERT_EQ(std::system((std::string(HYPERSKIN_CLI) + " fit --help > " + q(text)).c_str()), 0);
+  const std::string help = hyperskin::test::read_text(text);
+  ASSERT_EQ(run(fit_args(out)).code, 0);
+  const std::string report = hyperskin::test::read_text(out / "report.json");
+  const hyperskin::FitOptions defaults;
+  int count = 0;
+  hyperskin::for_each_option(defaults, [&](std::string_view, const hyperskin::OptionInfo& info, auto value) {
+    ++count;
+    std::string flag = "--" + std::string(info.name);
+    std::replace(flag.begin(), flag.end(), '_', '-');
+    using T = std::remove_cvref_t<decltype(*value)>;
+    if constexpr (std::is_same_v<T, bool>) {
+      if (*value) flag = "--no-" + flag.substr(2);  // a bool option's flag turns it away from its default
+    }
+    const size_t at = help.find(flag + " ");
+    ASSERT_NE(at, std::string::npos) << flag << " not in --help";
+    const std::string line = help.substr(at, help.find('\n', help.find(std::string(info.help).substr(0, 20), at)) - at);
+    EXPECT_NE(line.find(std::string(info.help)), std::string::npos) << flag << ": " << line;
+    if constexpr (!std::is_same_v<T, bool>) {
+      if (info.name != "handles")  // required: no default shown
+        EXPECT_NE(line.find("(default " + hyperskin::format_option_value(*value)), std::string::npos)
+            << flag << ": " << line;
+    }
+    EXPECT_NE(report.find("\"" + std::string(info.name) + "\": "), std::string::npos) << info.name << " not in report";
+  });
+  EXPECT_EQ(count, 25);
+}
+
+TEST_F(Cli, ByDefaultOneLinePerStageAndTheLastNamesTheFiles) {
+  const fs::path out = dir_ / "rig", glb = dir_ / "rig.glb";
+  const std::string args = "fit --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " --rigid -K 2 --gltf " +
+                           q(glb) + " " + q(dir_ / "anim/poses");
+  RunResult r = run(args);
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::vector<std::string> lines;
+  std::istringstream in(r.err);
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  // read, steps 1-3, the refinement, and the last line; no carriage returns when stderr is not a terminal.
+  EXPECT_EQ(lines.size(), 6u) << r.err;
+  EXPECT_EQ(r.err.find('\r'), std::string::npos);
+  ASSERT_FALSE(lines.empty());
+  const std::string& last = lines.back();
+  for (const char* needle : {"E_RMS ", "distance RMS ", "max ", "in the input's units", "weights.npy", "transforms.npy",
+                             "skin.txt", "report.json", "rig.glb"})
+    EXPECT_NE(last.find(needle), std::string::npos) << needle << " in " << last;
+  // -v: a line per iteration as well.
+  r = run(args + " --force -v");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_GT(std::count(r.err.begin(), r.err.end(), '\n'), 30) << r.err;
+  EXPECT_NE(r.err.find("[step 2  ] iteration 1 "), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, OnATerminalALiveLineRewritesItself) {
+  // script(1) gives the command a terminal; the live line is rewritten with a carriage return and cleared before the
+  // next stage line.
+  if (std::system("command -v script > /dev/null") != 0) GTEST_SKIP() << "script(1) is not installed";
+  const fs::path log = dir_ / "tty.txt", out = dir_ / "rig";
+  const std::string command = std::string(HYPERSKIN_CLI) + " fit --rest " + q(dir_ / "anim/rest.obj") +
+                              " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses");
+  ASSERT_EQ(std::system(("script -qec " + q(command) + " " + q(log) + " > /dev/null").c_str()), 0);
+  const std::string tty = hyperskin::test::read_text(log);
+  EXPECT_NE(tty.find("\r\033[K[step 2] "), std::string::npos) << tty;
+  EXPECT_NE(tty.find("[step 3  ]"), std::string::npos) << tty;
+}
+
+TEST_F(Cli, EvalScoresAKnownRigStoredAsDmat) {
+  // The layout of ../shared/data/*/truth: weights.dmat and one .Tmat per pose, named after the poses.
+  const std::string data = std::string(HYPERSKIN_DATA_DIR) + "/cylinder";
+  if (!fs::exists(data + "/truth/weights.dmat")) GTEST_SKIP() << data << " not found";
+  const fs::path metrics = dir_ / "metrics.json";
+  const int status = std::system((std::string(HYPERSKIN_CLI) + " eval --json --rest " + q(data + "/rest.obj") +
+                                  " --rig " + q(data + "/truth") + " " + q(data + "/poses") + " > " + q(metrics))
+                                     .c_str());
+  ASSERT_EQ(WEXITSTATUS(status), 0);
+  const std::string json = hyperskin::test::read_text(metrics);
+  const size_t at = json.find("\"e_rms\": ");
+  ASSERT_NE(at, std::string::npos) << json;
+  // The shared data's README: the truth reproduces the poses to E_RMS 0.0002 (the rounding of the OBJ files).
+  EXPECT_LT(std::stod(json.substr(at + 9)), 1e-3) << json;
 }

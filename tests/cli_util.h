@@ -38,4 +38,12 @@ inline RunResult run_cli(const std::string& args, const std::filesystem::path& e
   return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, s.str()};
 }
 
+/// The whole file as text (empty if it cannot be read).
+inline std::string read_text(const std::filesystem::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
 }  // namespace hyperskin::test

@@ -34,11 +34,9 @@ TEST(ClosestFlat, ExactLbsAnimationGivesAZeroErrorFlat) {
 TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
-  for (int variant : {0, 1, 2, 3}) {  // plain, extrapolated, Anderson-accelerated alternation; L-BFGS
+  for (int variant : {0, 1}) {  // the paper's alternation; L-BFGS
     ClosestFlatOptions o;
-    o.lbfgs_memory = variant == 3 ? 5 : 0;
-    o.extrapolate = variant == 1;
-    o.anderson_depth = variant == 2 ? 6 : 0;
+    o.lbfgs_memory = variant == 1 ? 5 : 0;
     o.start_fraction = 0.5;
     o.relative_tolerance = 0;
     o.max_iterations = 40;
@@ -49,9 +47,7 @@ TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
   }
 }
 
-TEST(ClosestFlat, AccelerationReachesALowerErrorInTheSameIterations) {
-  // Extrapolation, Anderson acceleration and L-BFGS each against the plain alternation, after 15 iterations; L-BFGS
-  // also against the extrapolated alternation (the previous default).
+TEST(ClosestFlat, LbfgsReachesALowerErrorThanTheAlternationInTheSameIterations) {
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
   ClosestFlatOptions o;
@@ -59,18 +55,27 @@ TEST(ClosestFlat, AccelerationReachesALowerErrorInTheSameIterations) {
   o.relative_tolerance = 0;
   o.max_iterations = 15;
   o.lbfgs_memory = 0;
-  o.extrapolate = false;
   auto error = [&](const ClosestFlatOptions& options) {
     return fit_closest_flat(s.animation, t.transforms, t.errors, 4, options).squared_error;
   };
-  const double plain = error(o);
-  ClosestFlatOptions extrapolated = o, anderson = o, lbfgs = o;
-  extrapolated.extrapolate = true;
-  anderson.anderson_depth = 6;
+  ClosestFlatOptions lbfgs = o;
   lbfgs.lbfgs_memory = 5;
-  EXPECT_LE(error(extrapolated), plain);
-  EXPECT_LE(error(anderson), plain);
-  EXPECT_LE(error(lbfgs), error(extrapolated));
+  EXPECT_LT(error(lbfgs), error(o));
+}
+
+TEST(ClosestFlat, TheAuthorsWeightedEnergyNeverIncreases) {
+  // With ssv weighting the alternation minimises Σ ω_i f_i / Σ ω_i; the plain error it reports is the best seen.
+  const SyntheticAnimation s = noisy_tube(2e-3);
+  const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
+  ClosestFlatOptions o;
+  o.weight_by_min_singular = true;
+  o.start_fraction = 0.5;
+  o.relative_tolerance = 0;
+  o.max_iterations = 10;
+  const ClosestFlatResult r = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o);
+  ASSERT_EQ(r.history.size(), 10u);
+  EXPECT_LE(r.squared_error, *std::min_element(r.history.begin(), r.history.end()) * (1 + 1e-9));
+  EXPECT_TRUE(std::isfinite(r.squared_error));
 }
 
 TEST(ClosestFlat, GradientOfTheGlobalSystemIsTheEnergysGradient) {

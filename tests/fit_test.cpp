@@ -229,7 +229,7 @@ TEST_F(DegenerateFit, RigidBodyAnimationNeedsOneHandle) {
   const FitResult three = run(a, 3);
   EXPECT_LT(three.metrics.e_rms, 1e-4);
   ASSERT_EQ(three.warnings.size(), 1u);
-  EXPECT_NE(three.warnings[0].find("one handle is enough (--handles 1)"), std::string::npos) << three.warnings[0];
+  EXPECT_NE(three.warnings[0].find("one handle is enough"), std::string::npos) << three.warnings[0];
 }
 
 TEST_F(DegenerateFit, ManyDisconnectedPieces) {

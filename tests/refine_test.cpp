@@ -223,7 +223,7 @@ TEST(Refine, RejectsOptionsOutOfRange) {
   const SyntheticAnimation s = tube(3, 0.1, 0.0);
   const Rig start = s.truth;
   RefineOptions o;
-  o.max_influences = 4;  // more than H = 3
+  o.max_influences = -1;
   EXPECT_THROW(refine_rig(s.animation, start, o), Error);
   o = {};
   o.smoothness = -1;
@@ -235,6 +235,20 @@ TEST(Refine, RejectsOptionsOutOfRange) {
   Rig wrong = start;
   wrong.weights.conservativeResize(wrong.weights.rows() - 1, Eigen::NoChange);
   EXPECT_THROW(refine_rig(s.animation, wrong, {}), Error);
+}
+
+TEST(Refine, MoreInfluencesThanHandlesIsNoLimit) {
+  // K ≥ H: every vertex may use every handle, as with K = 0 (Dem Bones and the engines read it so).
+  const SyntheticAnimation s = tube(3, 0.1, 1e-3);
+  RefineOptions dense, k8;
+  dense.max_iterations = k8.max_iterations = 4;
+  k8.max_influences = 8;
+  Rig start = s.truth;
+  start.weights = Eigen::MatrixXd::Constant(start.num_vertices(), 3, 1.0 / 3);
+  const RefineResult a = refine_rig(s.animation, start, dense), b = refine_rig(s.animation, start, k8);
+  EXPECT_EQ(a.rig.weights, b.rig.weights);
+  EXPECT_EQ(a.history, b.history);
+  EXPECT_TRUE(b.placement_history.empty());
 }
 
 TEST(Refine, RealDataPassesAreMonotoneAndMeetTheRigidTarget) {
@@ -304,8 +318,7 @@ TEST(Refine, WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint) {
   FitOptions o;
   o.handles = 1;
   o.vertex_transforms.normal_weight = 0;
-  o.closest_flat.lbfgs_memory = 0;  // the conditions of the fuzzer's find (the alternation without extrapolation)
-  o.closest_flat.extrapolate = false;
+  o.closest_flat.lbfgs_memory = 0;  // the conditions of the fuzzer's find (the alternation)
   o.refine.rigid = true;
   o.refine.max_iterations = 4;
   const FitResult r = fit(a, o);

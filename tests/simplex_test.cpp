@@ -6,6 +6,8 @@
 #include <numeric>
 #include <random>
 
+#include "detail/row_lp.h"  // the choice of row-LP solver (src/detail), to test both
+
 using namespace hyperskin;
 
 namespace {
@@ -54,9 +56,8 @@ TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
   Eigen::MatrixXd bary(d + 1, 2000 + d + 1);
   bary << Eigen::MatrixXd::Identity(d + 1, d + 1), sparse_barycentric(2000, d + 1, std::min(d, 3), d + 100);
   const Eigen::MatrixXd points = corners * bary;
-  SimplexOptions o;
-  o.dense_lp = dense;
-  const SimplexResult r = min_volume_simplex(points, o);
+  const SimplexResult r = detail::min_volume_simplex_using(
+      dense ? detail::RowLpSolver::dense : detail::RowLpSolver::clp, points, SimplexOptions{}, {});
   EXPECT_LT(corner_error(corners, r.corners), 1e-6);
   EXPECT_GE(r.weights.minCoeff(), 0.0);
   EXPECT_LT((r.weights.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-12);
@@ -81,10 +82,10 @@ TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
   auto volume = [&](const Eigen::MatrixXd& c) { return std::abs((c.rightCols(d).colwise() - c.col(0)).determinant()); };
   for (bool dense : {true, false}) {
     SimplexOptions o;
-    o.dense_lp = dense;
     o.max_sweeps = 20;
     o.joint_steps = 0;
-    const SimplexResult r = min_volume_simplex(points, o);
+    const SimplexResult r =
+        detail::min_volume_simplex_using(dense ? detail::RowLpSolver::dense : detail::RowLpSolver::clp, points, o, {});
     EXPECT_GE(r.weights.minCoeff(), 0.0) << "dense " << dense;
     EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9) << "dense " << dense;
     EXPECT_LE(volume(r.corners), volume(corners) * 1.25) << "dense " << dense;

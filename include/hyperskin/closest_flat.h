@@ -11,6 +11,7 @@
 /// energy E(W) = min_z E(W, z) by L-BFGS: every iteration still costs one local step and one global-step assembly (its
 /// gradient), but it learns the curvature that couples W and z, which the alternation crawls along.
 
+#include <hyperskin/options.h>
 #include <hyperskin/progress.h>
 #include <hyperskin/types.h>
 
@@ -18,50 +19,56 @@ namespace hyperskin {
 
 struct ClosestFlatOptions {
   /// Fraction of vertices (those with the lowest Step-1 residual) whose transforms seed the PCA start. 0 = automatic:
-  /// several fractions are tried and the start with the lowest energy after a few iterations is kept. Range [0, 1].
+  /// several fractions are tried and the start with the lowest energy after a few iterations is kept.
   double start_fraction = 0.0;
-  /// Iterations run from each candidate start in the automatic choice. Range [0, 100].
+  /// Iterations run from each candidate start in the automatic choice.
   int start_trial_iterations = 4;
-  /// Most local/global iterations. Range [0, 100000].
+  /// Most iterations (on all vertices; the coarse levels have as many again each).
   int max_iterations = 300;
   /// Stop when the energy falls by less than this fraction of itself over `tolerance_window` iterations (the default
-  /// stops once an iteration gains less than about 0.5 %). Smaller values keep going for a lower error: with L-BFGS
-  /// the energy still falls steadily long after this on meshes with few poses (cat-poses H=25: E_RMS 0.045 at the
-  /// default in 0.7 s of Step 2, 0.037 at 2e-2 in 1.2 s), where the alternation had long stalled.
+  /// stops once an iteration gains less than about 0.5 %). Smaller values keep going for a lower error: with few poses
+  /// the energy still falls steadily long after the default stops.
   double relative_tolerance = 5e-2;
-  int tolerance_window = 10;  ///< see relative_tolerance. Range [1, 100].
-  /// Weight each vertex by the smallest singular value of its H by H matrix Q_i = A_iᵀA_i (the authors' ssv:weighted
-  /// strategy), so that poorly determined vertices count less while the flat is far off. Off by default: measured on
-  /// horse-gallop H=30 (E_RMS 0.105 unweighted vs 0.115 weighted after 150 iterations) and cat-poses H=25 (0.098 vs
-  /// 0.130 after 100), the plain energy converges faster to a lower error.
-  bool weight_by_min_singular = false;
-  /// With weight_by_min_singular: after the weighted iteration converges, continue with ω_i = 1 (the true
-  /// reconstruction error) until it converges too.
-  bool unweighted_finish = true;
-  /// Re-normalise W's columns to unit distance from their centroid after every global step (keeps it conditioned).
-  bool normalize_columns = true;
-  /// L-BFGS (Nocedal 1980) on the unweighted energy over this many past iterations, preconditioned by the global
-  /// step, so that with no history its step is the alternation's. 0 = the alternation (with `extrapolate` or
-  /// `anderson_depth`), which the weighted phase always uses. Measured against the extrapolated alternation (E_RMS of
-  /// the rig, both at relative_tolerance 2e-2): horse-gallop H=30 0.086 against 0.109, cat-poses H=25 0.037 against
-  /// 0.080, pcow H=18 2.034 against 2.088. Range [0, 100].
+  int tolerance_window = 10;  ///< see relative_tolerance
+  /// L-BFGS (Nocedal 1980) on the energy over this many past iterations, preconditioned by the global step, so that
+  /// with no history its step is the alternation's. 0 = the paper's plain alternation of local and global steps.
   int lbfgs_memory = 5;
-  /// With lbfgs_memory = 0: try a longer step W_old + s·(W_new − W_old) (s > 1, adapted) after every global step;
-  /// keep it if it lowers the energy. Same fixed points as the plain alternation, many fewer iterations.
-  bool extrapolate = true;
-  /// With lbfgs_memory = 0: Anderson acceleration (Walker and Ni 2011) over this many past iterations, instead of the
-  /// extrapolation. Each iteration tries the combination of the last global steps that best cancels their changes, and
-  /// keeps it only if it lowers the energy (else the plain step, and the history restarts). 0 = off (then
-  /// `extrapolate` applies). Measured with depth 6 against the extrapolation (E_RMS of the rig, previous release) it
-  /// gives horse-gallop H=30 0.0945 against 0.1091 and pcow H=18 2.051 against 2.088, but cat-poses H=25 0.141
-  /// against 0.092, horse-gallop H=10 2.022 against 1.977 and the cube H=8 0.074 against 0.0011. Range [0, 50].
-  int anderson_depth = 0;
+  /// The authors' energy: weight each vertex by the smallest singular value of its H by H matrix Q_i = A_iᵀA_i (their
+  /// ssv:weighted strategy), so that poorly determined vertices count less. These weights change with W, so this
+  /// energy is minimised by the plain alternation (lbfgs_memory does not apply). Off by default: the plain energy is
+  /// the reconstruction error itself, and reaches a lower one (bench/RESULTS.md). On in the "paper" preset (fit.h).
+  bool weight_by_min_singular = false;
   /// Coarse to fine: with more than twice this many vertices, first converge (start choice included) on a subset,
   /// then continue on all of them from that flat. The subset has max(this many, N/10) vertices picked by stratified
   /// sampling, more with few poses (see coarse_vertices), and a coarse level of its own by the same rule, so a huge
-  /// mesh goes through several (200 000 → 20 000 → 2000 vertices). 0 = off. Range [0, inf).
+  /// mesh goes through several (200 000 → 20 000 → 2000 vertices). 0 = off.
   int subsample_vertices = 2000;
 };
+
+/// The declarations of ClosestFlatOptions (options.h).
+inline constexpr std::array kClosestFlatOptions = {
+    declare("start_fraction", &ClosestFlatOptions::start_fraction, OptionGroup::solver, closed(0, 1),
+            "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several, keep the best)"),
+    declare("start_trials", &ClosestFlatOptions::start_trial_iterations, OptionGroup::solver, closed(0, 100),
+            "Step 2: iterations run from each candidate start"),
+    declare("flat_max_iters", &ClosestFlatOptions::max_iterations, OptionGroup::solver, closed(0, 100000),
+            "Step 2: most iterations"),
+    declare("flat_tol", &ClosestFlatOptions::relative_tolerance, OptionGroup::solver, right_open(0, 1),
+            "Step 2: stop when the energy falls by less than this fraction over --flat-window iterations"),
+    declare("flat_window", &ClosestFlatOptions::tolerance_window, OptionGroup::solver, closed(1, 100),
+            "Step 2: see --flat-tol"),
+    declare("lbfgs", &ClosestFlatOptions::lbfgs_memory, OptionGroup::solver, closed(0, 100),
+            "Step 2: L-BFGS over this many past iterations (0 = the paper's alternation of local and global steps)"),
+    declare("ssv_weight", &ClosestFlatOptions::weight_by_min_singular, OptionGroup::solver, any_value(),
+            "Step 2: the authors' energy, each vertex weighted by the smallest singular value of its system "
+            "(alternation)"),
+    declare("flat_coarse", &ClosestFlatOptions::subsample_vertices, OptionGroup::solver, closed(0),
+            "Step 2: with more than twice this many vertices, converge on a subset of at least this many first "
+            "(0 = off)"),
+};
+constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
+static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
+              "every field of ClosestFlatOptions needs a declaration");
 
 struct ClosestFlatResult {
   Eigen::MatrixXd flat;         ///< 12P by H: W, the H points whose affine hull is the flat

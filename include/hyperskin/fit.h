@@ -4,21 +4,80 @@
 
 #include <hyperskin/closest_flat.h>
 #include <hyperskin/metrics.h>
+#include <hyperskin/options.h>
 #include <hyperskin/progress.h>
 #include <hyperskin/refine.h>
 #include <hyperskin/simplex.h>
 #include <hyperskin/types.h>
 #include <hyperskin/vertex_transforms.h>
 
+#include <span>
+
 namespace hyperskin {
 
+/// The most threads a fit may use (OpenMP fails to start far more than this).
+inline constexpr int kMaxThreads = 1024;
+
 struct FitOptions {
-  int handles = 10;  ///< H, the number of handles. Range [1, N].
-  VertexTransformsOptions vertex_transforms;
-  ClosestFlatOptions closest_flat;
-  SimplexOptions simplex;
-  RefineOptions refine;  ///< after Step 3; refine.max_iterations = 0 turns it off
+  /// H, the number of handles. At most N; above 3P + 1 (the most that P poses can tell apart: with 3P + 1 affine
+  /// handles any animation is reproduced exactly) the fit uses 3P + 1, with a warning.
+  int handles = 10;
+  /// Threads for the fit's parallel loops; 0 = OpenMP's default (all cores, or OMP_NUM_THREADS). Results do not depend
+  /// on it.
+  int threads = 0;
+  VertexTransformsOptions vertex_transforms;  ///< Step 1
+  ClosestFlatOptions closest_flat;            ///< Step 2
+  SimplexOptions simplex;                     ///< Step 3
+  RefineOptions refine;                       ///< after Step 3; refine.max_iterations = 0 turns it off
 };
+
+/// The declarations of FitOptions' own fields (options.h); its four structs have their own.
+inline constexpr std::array kFitOptions = {
+    declare("handles", &FitOptions::handles, OptionGroup::basic, closed(1),
+            "Number of handles H (bones): at most N, and at most 3P + 1 are used"),
+    declare("threads", &FitOptions::threads, OptionGroup::basic, closed(0, kMaxThreads),
+            "Threads to use (0 = all cores); results do not depend on it"),
+};
+constexpr const auto& declarations(std::type_identity<FitOptions>) { return kFitOptions; }
+static_assert(field_count<FitOptions>() == kFitOptions.size() + 4, "every field of FitOptions needs a declaration");
+
+/// Calls visit(section, info, value) for every declared option of options (options.h), in a fixed order: FitOptions'
+/// own (section ""), then "vertex_transforms", "closest_flat", "simplex" and "refine". value points to the field
+/// (int*, double* or bool*; pointers to const for const options). Front ends build their flags, keywords and
+/// reports with it.
+template <class Options, class Visit>
+  requires std::is_same_v<std::remove_const_t<Options>, FitOptions>
+void for_each_option(Options& options, Visit&& visit) {
+  auto in = [&](std::string_view section) {
+    return [&, section](const OptionInfo& info, auto value) { visit(section, info, value); };
+  };
+  for_each_declared(options, in(""));
+  for_each_declared(options.vertex_transforms, in("vertex_transforms"));
+  for_each_declared(options.closest_flat, in("closest_flat"));
+  for_each_declared(options.simplex, in("simplex"));
+  for_each_declared(options.refine, in("refine"));
+}
+
+/// The declaration of the option with this name (any struct's), or null.
+const OptionInfo* find_option(std::string_view name);
+
+/// Checks every option against its declared range, and the combinations: rigid, max_influences, smoothness and
+/// solve_rest work inside the refinement, so they need refine.max_iterations > 0. (fit() also checks handles
+/// against the animation.)
+/// @throws Error::about_options naming the options.
+void validate(const FitOptions& options);
+
+/// The names of the presets, for fit_preset: "default" (FitOptions{}) and "paper".
+std::span<const std::string_view> preset_names();
+
+/// The options of a preset (handles stays 10: set it after).
+/// "paper" is the authors' algorithm as the paper ran it (../shared/docs/reference-method.md), for reproducing its
+/// tables: the plain one-ring in Step 1 (normal_weight 0); in Step 2 the PCA start from the best-fitted half of the
+/// vertices (the authors used an absolute residual threshold), all vertices at once (no coarse level), their
+/// smallest-singular-value weighting and two iterations of the plain alternation; Step 3's rig with no refinement.
+/// bench/RESULTS.md compares its errors with the authors' stored runs.
+/// @throws Error(InvalidArgument) for an unknown name, listing the known ones.
+FitOptions fit_preset(std::string_view name);
 
 struct FitResult {
   Rig rig;                    ///< in the input's units: v'_{p,i} = Σ_j W(i,j) T_{p,j} v̄_i
@@ -41,9 +100,13 @@ struct FitResult {
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };
 
-/// Fits a rig with options.handles handles to the animation. Works internally in coordinates centred on the rest
-/// pose's bounding box and scaled by its diagonal, so the result does not depend on the input's units.
-/// @throws Error(InvalidArgument) for H < 1 or H > N; Error(InvalidInput) for an empty animation or non-finite data.
+/// Fits a rig with options.handles handles (at most 3P + 1, see FitOptions::handles) to the animation. Works
+/// internally in coordinates centred on the rest pose's bounding box and scaled by its diagonal, so the result does
+/// not depend on the input's units.
+/// @param[in] progress  optional; receives the stages' events (progress.h) and can ask the fit to stop (it then
+///                      returns its best rig so far, with stopped_early set)
+/// @throws Error::about_options for options out of range (validate) or H > N; Error(InvalidInput) for an empty
+///         animation, sizes that disagree or non-finite data; Error(Numerical) if the solve fails.
 FitResult fit(const Animation& animation, const FitOptions& options = {}, const ProgressCallback& progress = {});
 
 }  // namespace hyperskin

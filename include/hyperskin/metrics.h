@@ -13,8 +13,16 @@ struct Metrics {
   double kg_error = 0;
   double max_distance = 0;   ///< the largest per-vertex, per-pose distance |a − a'|, divided by d
   double mean_distance = 0;  ///< the mean per-vertex, per-pose distance, divided by d
+  double rms_distance = 0;   ///< the root mean square of the per-vertex, per-pose distances, divided by d
   double diagonal = 0;       ///< d
 };
+
+/// d, the length of the bounding-box diagonal of the positions (N by 3); stableNorm, so that coordinates beyond
+/// 1e154 do not overflow.
+double bounding_box_diagonal(const Eigen::MatrixXd& positions);
+
+/// E_RMS from the squared error Σ |a − a'|² over N vertices and P poses, for a rest diagonal d (metrics.h's formula).
+double e_rms_from_squared_error(double squared_error, int vertices, int poses, double diagonal);
 
 /// @param[in] rest           N by 3 rest positions (for the diagonal)
 /// @param[in] poses          3P by N input positions

@@ -13,47 +13,69 @@
 /// Every step is an exact minimisation of the same objective (the weight step always includes the current weights'
 /// support among its candidates), so no pass can raise it. After each pass an extrapolated state (the pass's change,
 /// lengthened by an adaptive factor, projected back onto the constraints) replaces the pass's result when its
-/// objective is lower, as in Step 2.
+/// objective is lower.
 /// With max_influences = K, the first half of the passes place the handles without the limit (a sparse limit
 /// from the start locks the handles in early), then the limit applies; each phase is monotone on its own.
 
+#include <hyperskin/options.h>
 #include <hyperskin/progress.h>
 #include <hyperskin/types.h>
 
 namespace hyperskin {
 
 struct RefineOptions {
-  /// Most passes (with max_influences: both phases together). 0 = no refinement (then max_influences, rigid and
-  /// solve_rest must be off). The dense affine refinement stops after a pass or two (Step 3 is already close to its
-  /// fixed point); the rigid one uses them all. Range [0, 100000].
+  /// Most passes (with max_influences: both phases together). 0 = no refinement (then max_influences, rigid,
+  /// smoothness and solve_rest must be off). The dense affine refinement stops after a pass or two (Step 3 is already
+  /// close to its fixed point); the rigid one uses them all.
   int max_iterations = 100;
-  /// Stop when a pass lowers the objective by less than this fraction of itself. Range [0, 1).
+  /// Stop when a pass lowers the objective by less than this fraction of itself.
   double relative_tolerance = 1e-3;
-  /// K: at most K non-zero weights per vertex (engines take 4 or 8). 0 = no limit. Range [0, H]. The first
-  /// max_iterations / 2 passes (or fewer, if they converge) run without the limit, to place the handles; then the
-  /// weights are limited to K, from the better of the current transforms and rigid motions re-fitted to the clusters
-  /// of each vertex's largest weight (affine K=4 on horse-gallop H=30: 1.10 against 3.0 without that start). Measured
-  /// on horse-gallop H=30 rigid K=4 after 100 passes: E_RMS 1.165 against 1.27 with the limit from the start (and no
-  /// extrapolation); pcow H=18 after 50 passes: 5.41 against 5.68.
+  /// K: at most K non-zero weights per vertex (engines take 4 or 8). 0, or K ≥ H, = no limit. The first
+  /// max_iterations / 2 passes (or fewer, if they converge) run without the limit, to place the handles (a limit from
+  /// the start locks them in early); then the weights are limited to K, from the better of the current transforms and
+  /// rigid motions re-fitted to the clusters of each vertex's largest weight.
   int max_influences = 0;
-  /// Every handle transform a rotation plus a translation in every pose. The start is not the polar decomposition of
-  /// Step 3's transforms (its corners are extrapolated points of the flat, far from any rigid motion: measured on
-  /// horse-gallop H=30, K=4, E_RMS 116 at the start and 9.3 after 30 passes) but the best of three: that, and rigid
-  /// motions fitted to clusters of vertices (seeded by each vertex's largest weight, or by farthest-point sampling of
-  /// the trajectories and Lloyd iterations), improved by k-means rounds with rigid motions (cluster_rounds): E_RMS 2.0
-  /// at the start with dense weights (horse-gallop H=30), 0.67 after 50 dense passes, 1.165 after 50 more with K=4.
+  /// Every handle transform a rotation plus a translation in every pose. The start is the best of three: Step 3's
+  /// transforms projected onto rotations (its corners are extrapolated points of the flat, often far from any rigid
+  /// motion), and rigid motions fitted to clusters of vertices (seeded by each vertex's largest weight, or by
+  /// farthest-point sampling of the trajectories and Lloyd iterations), improved by k-means rounds with rigid motions
+  /// (cluster_rounds).
   bool rigid = false;
-  /// λ ≥ 0, the weight of the Laplacian smoothness term over the mesh edges. λ = 1 makes a jump of 1 in one weight
-  /// across one edge cost as much as an E_RMS of 1 at one vertex. Its effect depends on the error level: on a synthetic
-  /// tube with E_RMS 8.6, λ = 10 barely changes the weights and λ = 1000 halves their roughness (Σ_edges |ΔW|²) for a 6
-  /// % higher error.
+  /// λ, the weight of the Laplacian smoothness term over the mesh edges. λ = 1 makes a jump of 1 in one weight across
+  /// one edge cost as much as an E_RMS of 1 at one vertex, so its effect depends on the error level (try 10 to 1000).
   double smoothness = 0;
   /// With rigid: rounds of k-means with rigid motions that place the handles before the refinement (each vertex
-  /// joins the handle whose motion fits its trajectory best). Range [0, 100000].
+  /// joins the handle whose motion fits its trajectory best).
   int cluster_rounds = 20;
   /// Re-estimate the rest positions too (the rig then carries its own rest positions, Rig::rest).
   bool solve_rest = false;
 };
+
+/// The declarations of RefineOptions (options.h).
+inline constexpr std::array kRefineOptions = {
+    declare("refine_iters", &RefineOptions::max_iterations, OptionGroup::solver, closed(0, 100000),
+            "Refinement: most passes after Step 3 (0 = none: Step 3's rig, as in the paper)"),
+    declare("refine_tol", &RefineOptions::relative_tolerance, OptionGroup::solver, right_open(0, 1),
+            "Refinement: stop when a pass lowers the error by less than this fraction"),
+    declare("max_influences", &RefineOptions::max_influences, OptionGroup::engine, closed(0),
+            "At most K non-zero weights per vertex (game engines take 4 or 8; 0 or K >= H: no limit)"),
+    declare("rigid", &RefineOptions::rigid, OptionGroup::engine, any_value(),
+            "Every handle transform a rotation + translation in every pose (what glTF and engines play)"),
+    declare("smooth", &RefineOptions::smoothness, OptionGroup::engine, closed(0),
+            "Weight of the Laplacian smoothness of the weights over the mesh edges (1 = a weight jump of 1 across an "
+            "edge costs an E_RMS of 1 at a vertex; try 10 to 1000)"),
+    declare("cluster_rounds", &RefineOptions::cluster_rounds, OptionGroup::solver, closed(0, 100000),
+            "Refinement with --rigid: rounds of k-means with rigid motions that place the handles first"),
+    declare("solve_rest", &RefineOptions::solve_rest, OptionGroup::engine, any_value(),
+            "Re-estimate the rest positions too; the rig then carries its own rest.npy (N x 3)"),
+};
+constexpr const auto& declarations(std::type_identity<RefineOptions>) { return kRefineOptions; }
+static_assert(field_count<RefineOptions>() == kRefineOptions.size(), "every field of RefineOptions needs a declaration");
+
+/// Checks every option against its declared range, and that rigid, max_influences, smoothness and solve_rest come
+/// with refinement passes (max_iterations > 0), since only the refinement applies them.
+/// @throws Error::about_options naming the options.
+void validate(const RefineOptions& options);
 
 struct RefineResult {
   Rig rig;  ///< refined; rig.rest is set when solve_rest
@@ -71,7 +93,7 @@ struct RefineResult {
 /// @param[in] animation  N vertices, F faces (for smoothness), P poses
 /// @param[in] start      N by H weights (≥ 0, rows summing to 1), 12P by H transforms; start.rest may be set
 /// @param[in] progress   optional; receives one event per pass (error = E_RMS of the reconstruction)
-/// @throws Error(InvalidArgument) for options out of range or sizes that disagree.
+/// @throws Error::about_options for options that validate() refuses; Error(InvalidArgument) for sizes that disagree.
 RefineResult refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options = {},
                         const ProgressCallback& progress = {});
 

@@ -9,8 +9,9 @@
 /// small working set of the points nearest the facets it moves (cutting planes: a point violated by the LP's answer
 /// joins the set and the LP is re-solved), so the cost grows with N only through O(N·d) feasibility checks.
 /// The LPs are solved with a dense dual simplex method of our own (they have only H unknowns), with COIN-OR Clp as
-/// the alternative and the fallback.
+/// the fallback wherever it fails.
 
+#include <hyperskin/options.h>
 #include <hyperskin/progress.h>
 #include <hyperskin/types.h>
 
@@ -18,31 +19,44 @@ namespace hyperskin {
 
 struct SimplexOptions {
   /// Most sweeps over all rows. The error does not depend on it (any enclosing simplex reproduces the flat); more
-  /// sweeps only shrink the simplex, i.e. make the weights sparser. Measured on horse-gallop H=30: 3, 5 and 10 sweeps
-  /// give the same weights to the eye (mean count of weights > 0.1 per vertex: 2.15, 2.03, 2.18) while Step 3 takes
-  /// 3.2, 3.9 and 4.9 s; for H ≤ joint_max_handles the joint steps finish the job. Range [0, 100000].
+  /// sweeps only shrink the simplex, i.e. make the weights sparser. For H ≤ joint_max_handles the joint steps finish
+  /// the job.
   int max_sweeps = 3;
-  /// Stop when a sweep shrinks the volume by less than this fraction. Range (0, 1).
+  /// Stop when a sweep shrinks the volume by less than this fraction.
   double relative_tolerance = 1e-3;
-  /// Points per facet in the initial working set of each LP (the nearest to the facet). Range [1, N].
+  /// Points per facet in the initial working set of each LP (the nearest to the facet).
   int working_set = 64;
   /// Most joint steps after the sweeps: sequential LPs over all facets at once, which escape the points where the
   /// two-facet row LPs stall (on the cylinder's true weights the sweeps alone stop at 1.01 × the true volume, the
-  /// joint steps reach it). Each is an LP with H² unknowns, so they run only for H ≤ joint_max_handles.
-  /// 0 = none. Range [0, 100000].
+  /// joint steps reach it). Each is an LP with H² unknowns, so they run only for H ≤ joint_max_handles. 0 = none.
   int joint_steps = 50;
-  /// Largest H for which the joint steps run (measured: one step takes ~0.01 s at H = 4 but 15–60 s at H = 30 on
-  /// horse-gallop). Range [2, inf).
+  /// Largest H for which the joint steps run (one step takes a hundredth of a second at H = 4, but tens of seconds
+  /// at H = 30).
   int joint_max_handles = 12;
   /// Coarse to fine: with more than twice this many points, start from the minimum-volume simplex of max(this many,
-  /// N/10) points spread over the index range (grown to enclose all), found the same way (so 200 000 points go through 20 000 and
-  /// 2000). 0 = off. Range [0, inf).
+  /// N/10) points spread over the index range (grown to enclose all), found the same way (so 200 000 points go
+  /// through 20 000 and 2000). 0 = off.
   int subsample_points = 2000;
-  /// Solve the row LPs with the built-in dense dual simplex method (m = H unknowns, the basis as an explicit m by m
-  /// inverse). false: COIN-OR Clp, which is also the fallback wherever the dense solver fails. Measured on
-  /// horse-gallop H=30: the same optimal values on all 174 row LPs (to 1e-8), Step 3 in 0.24 s against 1.5 s.
-  bool dense_lp = true;
 };
+
+/// The declarations of SimplexOptions (options.h).
+inline constexpr std::array kSimplexOptions = {
+    declare("simplex_max_sweeps", &SimplexOptions::max_sweeps, OptionGroup::solver, closed(0, 100000),
+            "Step 3: most sweeps of the row LPs"),
+    declare("simplex_tol", &SimplexOptions::relative_tolerance, OptionGroup::solver, open(0, 1),
+            "Step 3: stop when a sweep shrinks the volume by less than this fraction"),
+    declare("simplex_working_set", &SimplexOptions::working_set, OptionGroup::solver, closed(1),
+            "Step 3: points per facet in each row LP's first working set"),
+    declare("simplex_joint_steps", &SimplexOptions::joint_steps, OptionGroup::solver, closed(0, 100000),
+            "Step 3: most joint LP steps over all facets after the sweeps (0 = none)"),
+    declare("simplex_joint_max_handles", &SimplexOptions::joint_max_handles, OptionGroup::solver, closed(2),
+            "Step 3: the joint steps run only for H up to this (each costs seconds at H = 30)"),
+    declare("simplex_coarse", &SimplexOptions::subsample_points, OptionGroup::solver, closed(0),
+            "Step 3: with more than twice this many vertices, start from the simplex of a subset (0 = off)"),
+};
+constexpr const auto& declarations(std::type_identity<SimplexOptions>) { return kSimplexOptions; }
+static_assert(field_count<SimplexOptions>() == kSimplexOptions.size(),
+              "every field of SimplexOptions needs a declaration");
 
 struct SimplexResult {
   Eigen::MatrixXd corners;          ///< d by (d+1): the simplex corners

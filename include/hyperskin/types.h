@@ -12,11 +12,14 @@
 ///
 /// A "12P vector" packs one 3x4 matrix per pose, row-major within a pose:  q[12p + 4k + c] = T_p(k, c)
 /// (k = row 0..2, c = column 0..3, column 3 = translation). Equivalently it is a column-major 4 by 3P matrix X with
-/// X(c, 3p + k) = T_p(k, c), so that Xᵀ v̄ stacks T_p v̄ over the poses.
+/// X(c, 3p + k) = T_p(k, c), so that Xᵀ v̄ stacks T_p v̄ over the poses. transform_at() and set_transform_at() read
+/// and write one 3x4 matrix of a 12P by H matrix of such vectors.
 
 #include <Eigen/Core>
+#include <functional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace hyperskin {
@@ -30,14 +33,78 @@ enum class ErrorCode {
 };
 
 /// The one exception type of hyperskin. The message names the bad input (file, option) and what is wrong.
+///
+/// An error about options (Error::about_options) writes each option's declared name (options.h) in braces in its
+/// text, e.g. "{max_influences} must be at least 0 (got -3)". what() shows the plain names ("max_influences must
+/// ..."); a front end shows its own spelling instead with spelled() (the CLI: "--max-influences must ...").
 class Error : public std::runtime_error {
  public:
-  Error(ErrorCode code, const std::string& message) : std::runtime_error(message), code_(code) {}
+  Error(ErrorCode code, const std::string& message) : std::runtime_error(message), code_(code), text_(message) {}
+
+  /// An InvalidArgument error about options: `text` names each of them as {name}.
+  static Error about_options(const std::string& text) {
+    Error e(ErrorCode::InvalidArgument, spell(text, [](std::string_view name) { return std::string(name); }));
+    e.text_ = text;
+    e.about_options_ = true;
+    return e;
+  }
+
   ErrorCode code() const { return code_; }
+  /// The names of the options this error is about, in order of appearance (empty for other errors).
+  std::vector<std::string> options() const;
+  /// The message with every {name} replaced by name_of(name); the message itself for errors not about options.
+  std::string spelled(const std::function<std::string(std::string_view)>& name_of) const {
+    return about_options_ ? spell(text_, name_of) : std::string(what());
+  }
 
  private:
+  static std::string spell(const std::string& text, const std::function<std::string(std::string_view)>& name_of);
+
   ErrorCode code_;
+  std::string text_;  ///< the message, with {name} placeholders when about_options_
+  bool about_options_ = false;
 };
+
+inline std::string Error::spell(const std::string& text,
+                                const std::function<std::string(std::string_view)>& name_of) {
+  std::string out;
+  for (size_t at = 0; at < text.size();) {
+    const size_t open = text.find('{', at), close = open == std::string::npos ? open : text.find('}', open);
+    if (close == std::string::npos) {
+      out += text.substr(at);
+      break;
+    }
+    out += text.substr(at, open - at);
+    out += name_of(std::string_view(text).substr(open + 1, close - open - 1));
+    at = close + 1;
+  }
+  return out;
+}
+
+inline std::vector<std::string> Error::options() const {
+  std::vector<std::string> names;
+  if (about_options_)
+    spell(text_, [&](std::string_view name) {
+      names.emplace_back(name);
+      return std::string();
+    });
+  return names;
+}
+
+/// The 3x4 matrix T_{p,j} in a 12P by H matrix of 12P vectors (see the notation above).
+inline Eigen::Matrix<double, 3, 4> transform_at(const Eigen::MatrixXd& transforms, int p, int j) {
+  Eigen::Matrix<double, 3, 4> t;
+  for (int k = 0; k < 3; ++k)
+    for (int c = 0; c < 4; ++c) t(k, c) = transforms(12 * p + 4 * k + c, j);
+  return t;
+}
+
+/// Stores t as T_{p,j} in a 12P by H matrix of 12P vectors. A 3 by 3 t sets the linear part only.
+template <class Derived>
+void set_transform_at(Eigen::MatrixXd& transforms, int p, int j, const Eigen::MatrixBase<Derived>& t) {
+  for (int k = 0; k < 3; ++k)
+    for (int c = 0; c < t.cols(); ++c) transforms(12 * p + 4 * k + c, j) = t(k, c);
+}
 
 /// A mesh animation: a rest mesh and P deformed poses with the same vertices.
 struct Animation {
@@ -59,7 +126,7 @@ struct Rig {
   Eigen::MatrixXd weights;  ///< N by H, every row ≥ 0 and summing to 1
   /// 12P by H: column j is handle j's 12P vector (see the notation above): entry 12p + 4k + c = T_{p,j}(k, c).
   Eigen::MatrixXd transforms;
-  /// N by 3: the rig's own rest positions when it was fitted with them (--solve-rest); empty = the animation's.
+  /// N by 3: the rig's own rest positions when it was fitted with them (solve_rest); empty = the animation's.
   Eigen::MatrixXd rest;
 
   /// The rest positions to skin: the rig's own if it has them, else `given` (the animation's).
@@ -68,12 +135,9 @@ struct Rig {
   int num_handles() const { return static_cast<int>(weights.cols()); }
   int num_poses() const { return static_cast<int>(transforms.rows() / 12); }
   /// The 3x4 transform T_{p,j} of handle j in pose p.
-  Eigen::Matrix<double, 3, 4> transform(int p, int j) const {
-    Eigen::Matrix<double, 3, 4> t;
-    for (int k = 0; k < 3; ++k)
-      for (int c = 0; c < 4; ++c) t(k, c) = transforms(12 * p + 4 * k + c, j);
-    return t;
-  }
+  Eigen::Matrix<double, 3, 4> transform(int p, int j) const { return transform_at(transforms, p, j); }
+  /// Sets T_{p,j} (transforms must already be 12P by H).
+  void set_transform(int p, int j, const Eigen::Matrix<double, 3, 4>& t) { set_transform_at(transforms, p, j, t); }
 };
 
 }  // namespace hyperskin

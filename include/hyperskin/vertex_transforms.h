@@ -3,6 +3,7 @@
 /// Step 1 of the method: one affine transform per vertex per pose, fitted over the vertex's neighbourhood
 /// (its one-ring on the rest mesh; its k nearest neighbours if it belongs to no face).
 
+#include <hyperskin/options.h>
 #include <hyperskin/types.h>
 
 namespace hyperskin {
@@ -11,11 +12,22 @@ struct VertexTransformsOptions {
   /// Weight of two virtual points at v_i ± h·n_i (h: the mean one-ring edge length, n_i: the area-weighted vertex
   /// normal) mapped to v'_i ± h·n'_i (n'_i: the normal in the deformed pose). They pin the transform's action along the
   /// normal, which a planar one-ring leaves undetermined (the authors' pseudoinverse picks an arbitrary minimum-norm
-  /// answer there). 0 turns them off. Range [0, inf).
+  /// answer there). 0 turns them off.
   double normal_weight = 1.0;
-  /// Neighbours used for vertices that belong to no face (point clouds, isolated vertices). Range [3, 64].
+  /// Neighbours used for vertices that belong to no face (point clouds, isolated vertices).
   int isolated_neighbors = 8;
 };
+
+/// The declarations of VertexTransformsOptions (options.h).
+inline constexpr std::array kVertexTransformsOptions = {
+    declare("normal_weight", &VertexTransformsOptions::normal_weight, OptionGroup::solver, closed(0),
+            "Step 1: weight of the virtual points along the normal (0 = the plain one-ring, as the authors)"),
+    declare("isolated_neighbors", &VertexTransformsOptions::isolated_neighbors, OptionGroup::solver, closed(3, 64),
+            "Step 1: neighbours of the vertices that are in no face"),
+};
+constexpr const auto& declarations(std::type_identity<VertexTransformsOptions>) { return kVertexTransformsOptions; }
+static_assert(field_count<VertexTransformsOptions>() == kVertexTransformsOptions.size(),
+              "every field of VertexTransformsOptions needs a declaration");
 
 struct VertexTransformsResult {
   /// 12P by N: column i is vertex i's 12P vector (types.h), i.e. its 3x4 affine transform in every pose.

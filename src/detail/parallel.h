@@ -10,6 +10,9 @@
 
 namespace hyperskin::detail {
 
+/// Vertices per parallel block in every per-vertex loop (fixed, so results do not depend on the thread count).
+constexpr int kVertexBlock = 256;
+
 /// Number of fixed-size blocks covering [0, n).
 inline int block_count(int n, int block) { return (n + block - 1) / block; }
 

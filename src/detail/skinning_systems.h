@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "lane_cholesky.h"
+#include "parallel.h"
 
 namespace hyperskin::detail {
 
@@ -77,8 +78,5 @@ Eigen::MatrixXd unstacked_transforms(const Eigen::MatrixXd& x);
 /// @return 12P by H transforms in the Rig layout
 Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega);
-
-/// Vertices per parallel block in every per-vertex loop (fixed, so results do not depend on the thread count).
-constexpr int kVertexBlock = 256;
 
 }  // namespace hyperskin::detail

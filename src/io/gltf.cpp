@@ -62,14 +62,6 @@ bool is_valid_utf8(std::string_view s) {
   return true;
 }
 
-/// T_{p,j} from a 12P by H transform matrix (the Rig layout), without copying the matrix into a Rig.
-Eigen::Matrix<double, 3, 4> transform_at(const Eigen::MatrixXd& transforms, int p, int j) {
-  Eigen::Matrix<double, 3, 4> t;
-  for (int k = 0; k < 3; ++k)
-    for (int c = 0; c < 4; ++c) t(k, c) = transforms(12 * p + 4 * k + c, j);
-  return t;
-}
-
 /// One vertex's influences, largest weight first: at most kGltfMaxInfluences (joint, weight) pairs, weights in float
 /// summing to 1.
 struct Influences {

@@ -94,10 +94,12 @@ void write_skin_txt(const std::string& path, const Rig& rig, const std::vector<s
     out += "*BONEANIMATION, BONEINDEX=" + std::to_string(j) + ", NFRAMES=" + std::to_string(num_poses) + "\n";
     for (int p = 0; p < num_poses; ++p) {
       out += std::to_string(p);
-      for (int e = 0; e < 12; ++e) {
-        out += ' ';
-        append_number(out, rig.transforms(12 * p + e, j));
-      }
+      const Eigen::Matrix<double, 3, 4> t = rig.transform(p, static_cast<int>(j));
+      for (int k = 0; k < 3; ++k)
+        for (int c = 0; c < 4; ++c) {
+          out += ' ';
+          append_number(out, t(k, c));
+        }
       out += " 0 0 0 1\n";
     }
   }

@@ -1,0 +1,134 @@
+// hyperskin fit: read the animation, fit, write the rig directory (and the glTF), report.
+#include <hyperskin/io/gltf.h>
+#include <hyperskin/io/obj.h>
+#include <hyperskin/io/report.h>
+#include <hyperskin/io/rig.h>
+#include <hyperskin/io/staging.h>
+#include <hyperskin/skinning.h>
+#include <hyperskin/version.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+
+#include "command_util.h"
+#include "commands.h"
+
+namespace fs = std::filesystem;
+
+namespace hyperskin::app {
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+/// Refuses, before any work, what --gltf cannot hold.
+void check_gltf(const FitOptions& options) {
+  if (!options.refine.rigid)
+    throw Error::about_options(
+        "{gltf} needs {rigid}: glTF animation has only rotation, translation and scale per joint, so it cannot play "
+        "the sheared affine transforms of a default fit");
+  const int K = options.refine.max_influences, H = options.handles;
+  const int influences = K > 0 && K < H ? K : H;
+  if (influences > io::kGltfMaxInfluences)
+    throw Error::about_options("{gltf} takes at most " + std::to_string(io::kGltfMaxInfluences) +
+                               " influences per vertex (JOINTS_0 and JOINTS_1); add {max_influences} 4 (what most "
+                               "engines use) or up to " + std::to_string(io::kGltfMaxInfluences));
+}
+
+/// "rig/{weights.npy, transforms.npy, ...}" for the final line.
+std::string listing(const std::string& dir, const std::vector<std::string>& files) {
+  std::string out = dir + "/{";
+  for (size_t k = 0; k < files.size(); ++k) out += (k ? ", " : "") + files[k];
+  return out + "}";
+}
+
+}  // namespace
+
+int run_fit(const FitArgs& args, const CommonArgs& common) {
+  return run_guarded([&] {
+    const auto started = std::chrono::steady_clock::now();
+    const FitOptions& options = args.options;
+    validate(options);  // before anything is read or created
+    if (!args.gltf.empty()) check_gltf(options);
+    std::vector<std::string> inputs = args.poses;
+    if (!args.rest.empty()) inputs.push_back(args.rest);
+    io::StagedDirectory out(args.out, args.force, inputs, "--out");  // fails now, not after the fit
+    std::unique_ptr<io::StagedFile> glb;
+    if (!args.gltf.empty()) glb = std::make_unique<io::StagedFile>("--gltf", args.gltf, args.force, inputs);
+
+    ProgressPrinter printer(common.verbosity, isatty(STDERR_FILENO));
+    auto t = std::chrono::steady_clock::now();
+    std::vector<std::string> read_warnings;
+    const Animation animation = io::read_animation(args.rest, args.poses, &read_warnings);
+    io::RunInfo run;
+    run.seconds_read = seconds_since(t);
+    const int n = animation.num_vertices(), P = animation.num_poses();
+    printer.stage("read",
+                  std::to_string(n) + " vertices, " + std::to_string(animation.faces.rows()) + " faces, " +
+                      std::to_string(P) + " poses",
+                  -1, run.seconds_read);
+
+    bool timed_out = false;
+    const auto deadline = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                        std::chrono::duration<double>(args.time_limit));
+    FitResult result = fit(animation, options, printer.callback(deadline, args.time_limit > 0 ? &timed_out : nullptr));
+    if (timed_out)
+      result.warnings.push_back("--time-limit " + format_option_value(args.time_limit) +
+                                " s reached: wrote the best rig found so far (E_RMS " +
+                                std::to_string(result.metrics.e_rms) + ")");
+    result.warnings.insert(result.warnings.begin(), read_warnings.begin(), read_warnings.end());
+    for (const auto& w : result.warnings) printer.line("hyperskin: warning: " + w);
+    const Rig& rig = result.rig;
+
+    t = std::chrono::steady_clock::now();
+    std::vector<std::string> files = {"weights.npy", "transforms.npy"};
+    if (rig.rest.size() > 0) files.push_back("rest.npy");
+    files.insert(files.end(), {"skin.txt", "report.json"});
+    try {
+      io::write_rig(out.path(), rig,
+                    {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
+                     "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
+                     "E_RMS: " + std::to_string(result.metrics.e_rms)});
+      if (glb) io::write_gltf(glb->path(), animation, rig);
+      if (args.write_poses) {
+        const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
+        fs::create_directory(out.file("poses"));
+        for (int p = 0; p < P; ++p)
+          io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
+                        animation.faces);
+        files.push_back("poses/");
+      }
+      run.seconds_write = seconds_since(t);
+      run.command_line = args.command_line;
+      run.preset = args.preset;
+      run.rest = args.rest;
+      run.poses = args.poses;
+      run.time_limit = args.time_limit;
+      if (glb) run.outputs.push_back(args.gltf);
+      run.seconds_total = seconds_since(started);
+      io::write_rig_report(out.path(), io::fit_report_json(animation, options, result, run));
+    } catch (const Error& e) {  // name the files as the user will know them, not by their staging path
+      throw Error(e.code(), out.as_target(e.what()));
+    }
+    out.commit();
+    if (glb) glb->commit();
+    if (common.verbosity != Verbosity::quiet) {
+      const Metrics& m = result.metrics;
+      char summary[256];
+      std::snprintf(summary, sizeof summary,
+                    "E_RMS %.4g (KG %.3g %%); distance RMS %.3g, max %.3g in the input's units (diagonal %.4g)",
+                    m.e_rms, m.kg_error, m.rms_distance * m.diagonal, m.max_distance * m.diagonal, m.diagonal);
+      std::string wrote = listing(args.out, files) + (glb ? " and " + args.gltf : "");
+      char seconds[32];
+      std::snprintf(seconds, sizeof seconds, "%.2f s", seconds_since(started));
+      printer.line("hyperskin: " + std::string(summary) + "; wrote " + wrote + " in " + seconds);
+    }
+    return static_cast<int>(kOk);
+  });
+}
+
+}  // namespace hyperskin::app

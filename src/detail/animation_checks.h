@@ -1,0 +1,17 @@
+#pragma once
+/// @file animation_checks.h
+/// Warnings about animations that are legal but degenerate (a single pose, a static or rigid-body animation, a
+/// planar or line-like rest pose, a point cloud, isolated vertices, separate pieces, duplicate vertices): the fit
+/// still runs, but the user should know.
+
+#include <hyperskin/types.h>
+
+#include <string>
+#include <vector>
+
+namespace hyperskin::detail {
+
+/// One line per degeneracy found. handles: H (a rigid-body animation needs only one).
+std::vector<std::string> describe_degenerate(const Animation& a, int handles);
+
+}  // namespace hyperskin::detail

@@ -1,0 +1,55 @@
+#pragma once
+/// @file flat_solver.h
+/// Step 2's two exact half-steps on the energy E(W, z) = Σ_i ω_i |V̄_i W z_i − v'_i|² (closest_flat.h): the local
+/// step (every vertex's affine coordinates z_i for a flat W, by batched KKT solves) and the global step (W for fixed
+/// coordinates, from one 4H by 4H system). FlatSolver precomputes what every iteration reuses.
+
+#include <hyperskin/types.h>
+
+#include "skinning_systems.h"
+
+namespace hyperskin::detail {
+
+class FlatSolver {
+ public:
+  /// @param[in] animation  N vertices, P poses (kept by reference: it must outlive the solver)
+  /// @param[in] handles    H ≥ 1
+  FlatSolver(const Animation& animation, int handles);
+
+  /// What one local step yields for a flat.
+  struct State {
+    Eigen::MatrixXd flat;    ///< 12P by H, normalised
+    Eigen::MatrixXd coords;  ///< H by N
+    Eigen::VectorXd errors;  ///< N unweighted squared errors
+    Eigen::VectorXd omega;   ///< N vertex weights of the global step
+    double objective = 0;    ///< Σ ω f / Σ ω
+    double error = 0;        ///< Σ f
+    bool weighted = false;   ///< omega is not all ones
+  };
+
+  /// Local step: the optimal z_i of every vertex for `flat`, its squared error and (if weighted) ω_i = λ_min(Q_i).
+  State evaluate(const Eigen::MatrixXd& flat, bool weighted) const;
+
+  /// Global step: the W minimising Σ ω_i |V̄_i W z_i − v'_i|² for s's z and ω (not normalised).
+  Eigen::MatrixXd global_step(const State& s) const;
+
+  /// The global step's normal equations for s's coordinates (TransformSystem; its gradient is the energy's gradient).
+  TransformSystem system(const State& s) const;
+
+  /// Moves every column to unit distance from the columns' centroid (same affine hull, better conditioning).
+  static void normalize(Eigen::MatrixXd& flat);
+
+  /// Σ_i |v'_i|², the energy of the zero reconstruction (a scale for "exactly zero").
+  double target_energy() const { return target_norms_.sum(); }
+
+ private:
+  void local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::MatrixXd& coords, Eigen::VectorXd& errors,
+                  Eigen::VectorXd& omega) const;
+
+  const Eigen::MatrixXd& poses_;  // 3P by N
+  int n_, h_;                     // N, H
+  Eigen::MatrixXd vbar_;          // 4 by N homogeneous rest positions
+  Eigen::VectorXd target_norms_;  // N: |v'_i|²
+};
+
+}  // namespace hyperskin::detail

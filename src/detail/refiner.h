@@ -1,0 +1,72 @@
+#pragma once
+/// @file refiner.h
+/// The refinement's state (transforms, weights, rest positions) and its exact block steps on the objective
+///   E(W, T, V) = Σ_i |Σ_j W(i,j) T_j v̄_i − v'_i|²  (+ λ_s Σ_{edges ik} |W(i,:) − W(k,:)|²),
+/// which refine_rig (refine.cpp) alternates. A Refiner is copied to try a step and keep the better state.
+
+#include <hyperskin/refine.h>
+
+#include <vector>
+
+#include "mesh_graph.h"
+
+namespace hyperskin::detail {
+
+class Refiner {
+ public:
+  /// @param[in] animation  N vertices, F faces (for smoothness), P poses (kept by reference)
+  /// @param[in] start      N by H weights, 12P by H transforms; start.rest if it has its own rest positions
+  Refiner(const Animation& animation, const Rig& start, const RefineOptions& options);
+
+  /// Squared skinning error Σ_i |Σ_j W(i,j) T_j v̄_i − v'_i|².
+  double squared_error() const;
+  /// The smoothness term λ_s Σ_edges |W(i,:) − W(k,:)|² (each edge once).
+  double smoothness_term() const;
+  double objective() const { return squared_error() + smoothness_term(); }
+  /// E_RMS of the reconstruction (metrics.h), with the animation's rest diagonal.
+  double e_rms() const;
+
+  /// Transforms given the weights: the exact affine least squares.
+  void affine_transforms();
+  /// Rigid transforms given the weights: handle by handle, the rotation + translation minimising the error with the
+  /// other handles fixed (weighted Procrustes), independently for every pose.
+  void rigid_transforms();
+  /// Replaces every transform's linear part by its nearest rotation.
+  void project_to_rotations();
+  /// Weights given the transforms, colour by colour (one colour without smoothness), with at most max_influences
+  /// non-zeros per vertex.
+  void weights();
+  /// Rest positions given the weights and transforms: per vertex Σ_p |L_p x + t_p − v'_p|², a 3 by 3 solve.
+  void rest_positions();
+
+  /// The rigid start: every handle's transforms are the rigid motion of a cluster of vertices, then `rounds` of
+  /// k-means with rigid motions (rigid_clustering.h); the weights become hard (each vertex on its cluster's handle).
+  /// from_weights: the clusters are every vertex's largest weight (Step 3's corners are extrapolated points of the
+  /// flat, far from any rigid motion, but the vertices that a handle dominates move nearly rigidly with it);
+  /// otherwise clusters of the trajectories.
+  void rigid_start(int rounds, bool from_weights);
+
+  /// Moves the state from `before` (an earlier state of the same problem) past the current one: x ← before +
+  /// step·(x − before), then back onto the constraints: rotations (rigid), and every vertex's weights ≥ 0 on its
+  /// current support, rescaled to sum to 1 (a vertex whose extrapolated weights vanish keeps its current ones).
+  void extrapolate_from(const Refiner& before, double step);
+
+  void set_max_influences(int k) { options_.max_influences = k; }
+
+  /// The current rig; with_rest: with the current rest positions.
+  Rig rig(bool with_rest) const;
+
+ private:
+  const Eigen::MatrixXd& poses_;
+  int n_, P_, H_;
+  RefineOptions options_;
+  Eigen::MatrixXd transforms_;  // 12P by H
+  Eigen::MatrixXd coords_;      // H by N: the weights, one column per vertex
+  Eigen::MatrixXd vbar_;        // 4 by N homogeneous rest positions
+  double diagonal_ = 0;  // of the animation's rest pose, for E_RMS
+  double smooth_ = 0;    // λ_s in the objective's units
+  Graph graph_;
+  std::vector<std::vector<int>> colours_;
+};
+
+}  // namespace hyperskin::detail

@@ -1,0 +1,36 @@
+#pragma once
+/// @file rigid_clustering.h
+/// The rigid refinement's start: vertices clustered by how they move, each cluster's rigid motion per pose (weighted
+/// Procrustes), and k-means rounds with rigid motions (as in Le & Deng 2012). Also the weighted Procrustes solve that
+/// the rigid transform step shares.
+
+#include <Eigen/Core>
+#include <vector>
+
+namespace hyperskin::detail {
+
+/// The rotation + translation [R | t] minimising Σ_i a_i |R x_i + t − y_i|², from its weighted sums: sw = Σ a_i,
+/// sx = Σ a_i x_i, sy = Σ a_i y_i, syx = Σ a_i y_i x_iᵀ (sw > 0).
+Eigen::Matrix<double, 3, 4> weighted_procrustes(double sw, const Eigen::Vector3d& sx, const Eigen::Vector3d& sy,
+                                                const Eigen::Matrix3d& syx);
+
+/// H clusters of the vertices by their trajectories (rest and deformed positions): seeds by farthest-point sampling,
+/// each vertex joining the nearest, then Lloyd iterations.
+/// @param[in] vbar   4 by N homogeneous rest positions
+/// @param[in] poses  3P by N deformed positions
+/// @return N labels in [0, H)
+std::vector<int> trajectory_clusters(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles);
+
+/// Every handle's transforms in every pose: the rigid motion of the vertices labelled with it. A handle with fewer
+/// than 3 vertices cannot fix a rotation: with `fallback` (H by N weights) it uses every vertex weighted by W(i,j)²,
+/// otherwise it keeps its transforms.
+/// @param[in,out] transforms  12P by H
+void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const std::vector<int>& label,
+                         const Eigen::MatrixXd* fallback, Eigen::MatrixXd& transforms);
+
+/// One k-means round with rigid motions: every vertex joins the handle whose transforms explain its trajectory best.
+/// @return the number of vertices that changed cluster
+int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
+                      std::vector<int>& label);
+
+}  // namespace hyperskin::detail

@@ -1,0 +1,64 @@
+#include "row_lp.h"
+
+#include <algorithm>
+
+#include "clp_row_lp.h"
+#include "dense_lp.h"
+
+namespace hyperskin::detail {
+namespace {
+
+/// The cutting-plane loop around either solver (Lp: DenseRowLp or ClpRowLp).
+template <class Lp>
+bool cutting_planes(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
+                    const Eigen::VectorXd& current, const std::vector<int>& seed, Eigen::VectorXd& answer) {
+  const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
+  double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
+  Lp lp(objective, current, radius);
+  std::vector<char> in_set(n, 0);
+  auto add = [&](const std::vector<int>& points) {  // the points not yet in the working set; false if none
+    std::vector<int> fresh;
+    for (int i : points)
+      if (!in_set[i]) in_set[i] = 1, fresh.push_back(i);
+    if (!fresh.empty()) lp.add(hom, upper, fresh);
+    return !fresh.empty();
+  };
+  add(seed);
+  const double tolerance = 1e-9;
+  for (int round = 0; round < 200; ++round) {
+    if (!lp.solve()) return false;
+    answer = lp.solution();
+    const Eigen::VectorXd values = hom.transpose() * answer;
+    std::vector<std::pair<double, int>> violated;
+    for (int i = 0; i < n; ++i) {
+      const double v = std::max(-values(i), values(i) - upper(i));
+      if (v > tolerance) violated.emplace_back(-v, i);
+    }
+    const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();
+    if (violated.empty() && !at_box) return true;
+    if (!violated.empty()) {
+      const size_t take = std::min<size_t>(violated.size(), std::max(2 * m, 32));
+      std::partial_sort(violated.begin(), violated.begin() + take, violated.end());
+      std::vector<int> worst;
+      for (size_t t = 0; t < take; ++t) worst.push_back(violated[t].second);
+      if (!add(worst) && !at_box) return true;  // only solver-tolerance violations of points already in the set
+    }
+    if (at_box) {
+      radius *= 10;
+      lp.set_radius(radius);
+    }
+  }
+  return false;
+}
+
+}  // namespace
+
+bool solve_row_lp(RowLpSolver solver, const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper,
+                  const Eigen::VectorXd& objective, const Eigen::VectorXd& current, const std::vector<int>& seed,
+                  Eigen::VectorXd& answer) {
+  // The dense solver, with Clp as the fallback should it fail (it has not on the shared datasets).
+  return (solver == RowLpSolver::dense && cutting_planes<DenseRowLp>(hom, upper, objective, current, seed, answer)) ||
+         cutting_planes<ClpRowLp>(hom, upper, objective, current, seed, answer);
+}
+
+}  // namespace hyperskin::detail

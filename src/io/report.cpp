@@ -1,0 +1,96 @@
+#include <hyperskin/io/report.h>
+#include <hyperskin/version.h>
+#include <omp.h>
+
+#include <nlohmann/json.hpp>
+
+namespace hyperskin::io {
+namespace {
+
+using nlohmann::json;
+
+json metrics_object(const Metrics& m, const Rig& rig, int n, int P) {
+  const WeightStats w = weight_stats(rig.weights);
+  return {{"e_rms", m.e_rms},
+          {"kg_error", m.kg_error},
+          {"max_distance_over_diagonal", m.max_distance},
+          {"mean_distance_over_diagonal", m.mean_distance},
+          {"rms_distance_over_diagonal", m.rms_distance},
+          {"rest_diagonal", m.diagonal},
+          {"handles", rig.num_handles()},
+          {"bpvf", bits_per_vertex_frame(n, P, rig.num_handles())},
+          {"weights",
+           {{"min", w.min},
+            {"max", w.max},
+            {"max_row_sum_error", w.max_row_sum_error},
+            {"mean_nonzeros", w.mean_nonzeros},
+            {"max_nonzeros", w.max_nonzeros},
+            {"mean_above_0.1", w.mean_above_tenth}}}};
+}
+
+/// Every declared option (options.h), under its section.
+json parameters_object(const FitOptions& options) {
+  json out = json::object();
+  for_each_option(options, [&](std::string_view section, const OptionInfo& info, auto value) {
+    json& place = section.empty() ? out : out[std::string(section)];
+    place[std::string(info.name)] = *value;
+  });
+  return out;
+}
+
+}  // namespace
+
+std::string metrics_json(const Metrics& metrics, const Rig& rig, int vertices, int poses) {
+  return metrics_object(metrics, rig, vertices, poses).dump(2);
+}
+
+std::string fit_report_json(const Animation& animation, const FitOptions& options, const FitResult& result,
+                            const RunInfo& run) {
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  const Rig& rig = result.rig;
+  json inputs = {{"vertices", n}, {"faces", animation.faces.rows()}, {"pose_count", P}};
+  if (!run.rest.empty()) inputs["rest"] = run.rest;
+  if (!run.poses.empty()) inputs["poses"] = run.poses;
+  if (!animation.pose_names.empty()) {
+    inputs["first_pose"] = animation.pose_names.front();
+    inputs["last_pose"] = animation.pose_names.back();
+  }
+  json parameters = parameters_object(options);
+  if (!run.preset.empty()) parameters["preset"] = run.preset;
+  if (run.time_limit > 0) parameters["time_limit"] = run.time_limit;
+  json seconds = {{"vertex_transforms", result.seconds_vertex_transforms},
+                  {"closest_flat", result.seconds_closest_flat},
+                  {"simplex", result.seconds_simplex},
+                  {"refine", result.seconds_refine}};
+  if (run.seconds_read > 0) seconds["read"] = run.seconds_read;
+  if (run.seconds_write > 0) seconds["write"] = run.seconds_write;
+  if (run.seconds_total > 0) seconds["total"] = run.seconds_total;
+  json report = {
+      {"hyperskin_version", HYPERSKIN_VERSION},
+      {"inputs", inputs},
+      {"parameters", parameters},
+      {"threads_used", options.threads > 0 ? options.threads : omp_get_max_threads()},
+      {"seconds", seconds},
+      {"closest_flat",
+       {{"iterations", result.flat_iterations},
+        {"coarse_iterations", result.flat_coarse_iterations},
+        {"start_fraction_used", result.start_fraction},
+        {"e_rms", result.flat_e_rms},
+        {"e_rms_history", result.flat_history}}},
+      {"simplex", {{"sweeps", result.simplex_sweeps}}},
+      {"refine",
+       {{"iterations", result.refine_iterations},
+        {"e_rms_before", result.unrefined_metrics.e_rms},
+        {"e_rms_after", result.metrics.e_rms},
+        {"solved_rest", rig.rest.size() > 0},
+        {"objective_history", result.refine_history},
+        {"placement_objective_history", result.refine_placement_history}}},
+      {"stopped_early", result.stopped_early},
+      {"warnings", result.warnings},
+      {"metrics", metrics_object(result.metrics, rig, n, P)}};
+  if (!run.command_line.empty()) report["command_line"] = run.command_line;
+  if (!run.outputs.empty()) report["outputs"] = run.outputs;
+  return report.dump(2) + "\n";
+}
+
+}  // namespace hyperskin::io
