@@ -20,11 +20,12 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
 void denormalize_transforms(Eigen::MatrixXd& transforms, const Eigen::Vector3d& centre, double scale) {
   const int P = static_cast<int>(transforms.rows() / 12);
   for (int j = 0; j < transforms.cols(); ++j)
-    for (int p = 0; p < P; ++p)
-      for (int k = 0; k < 3; ++k) {
-        double* row = &transforms(12 * p + 4 * k, j);
-        row[3] = scale * row[3] + centre(k) - (row[0] * centre(0) + row[1] * centre(1) + row[2] * centre(2));
-      }
+    for (int p = 0; p < P; ++p) {
+      Eigen::Matrix<double, 3, 4> t = transform_at(transforms, p, j);
+      for (int k = 0; k < 3; ++k)
+        t(k, 3) = scale * t(k, 3) + centre(k) - (t(k, 0) * centre(0) + t(k, 1) * centre(1) + t(k, 2) * centre(2));
+      set_transform_at(transforms, p, j, t);
+    }
 }
 
 }  // namespace

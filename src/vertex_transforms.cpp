@@ -1,3 +1,4 @@
+#include <hyperskin/metrics.h>
 #include <hyperskin/vertex_transforms.h>
 
 #include <Eigen/Dense>
@@ -127,7 +128,7 @@ VertexTransformsResult estimate_vertex_transforms(const Animation& animation, co
   const Eigen::MatrixXd& rest = animation.rest;
   const Eigen::MatrixXd& poses = animation.poses;  // 3P by N
   const Neighborhoods rings = mesh_neighborhoods(rest, animation.faces, options.isolated_neighbors);
-  const double diag = (rest.colwise().maxCoeff() - rest.colwise().minCoeff()).norm();
+  const double diag = bounding_box_diagonal(rest);
 
   for (int i : only)
     if (i < 0 || i >= n) throw Error(ErrorCode::InvalidArgument, "estimate_vertex_transforms: vertex out of range");
