@@ -95,13 +95,20 @@ if(HYPERSKIN_NATIVE)
   target_compile_definitions(hyperskin_core PUBLIC EIGEN_MAX_ALIGN_BYTES=64 EIGEN_MAX_STATIC_ALIGN_BYTES=64)
 endif()
 
-# ---- hyperskin::io: file formats (OBJ, npy, DMAT, Tmat, skin.txt, glTF) and the rig directory.
+# ---- hyperskin::io: file formats (OBJ, npy, DMAT, Tmat, skin.txt, PC2, MDD, glTF, and the scene formats of Assimp)
+# and the rig directory.
 add_library(hyperskin_io
   src/io/obj.cpp
   src/io/npy.cpp
   src/io/dmat.cpp
   src/io/skin_txt.cpp
   src/io/gltf.cpp
+  src/io/gltf_reader.cpp
+  src/io/assimp_reader.cpp
+  src/io/scene.cpp
+  src/io/point_cache.cpp
+  src/io/animation.cpp
+  src/io/detail/scene_frames.cpp
   src/io/rig.cpp
   src/io/report.cpp
   src/io/staging.cpp
@@ -109,7 +116,8 @@ add_library(hyperskin_io
 )
 add_library(hyperskin::io ALIAS hyperskin_io)
 set_target_properties(hyperskin_io PROPERTIES EXPORT_NAME io OUTPUT_NAME hyperskin_io)
-target_link_libraries(hyperskin_io PUBLIC hyperskin_core PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json)
+target_link_libraries(hyperskin_io PUBLIC hyperskin_core
+  PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json assimp::assimp)
 target_compile_options(hyperskin_io PRIVATE ${HYPERSKIN_WARNINGS})
 hyperskin_cpu_flags(hyperskin_io)
 
@@ -122,6 +130,7 @@ if(HYPERSKIN_BUILD_APP)
     app/fit_command.cpp
     app/eval_command.cpp
     app/example_command.cpp
+    app/convert_command.cpp
   )
   target_link_libraries(hyperskin PRIVATE hyperskin_core hyperskin_io CLI11::CLI11)
   target_compile_options(hyperskin PRIVATE ${HYPERSKIN_WARNINGS})

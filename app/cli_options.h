@@ -12,6 +12,7 @@
 namespace hyperskin::app {
 
 /// The --help groups, in the order they are listed.
+inline constexpr const char* kInputGroup = "Inputs";
 inline constexpr const char* kBasicGroup = "Basics";
 inline constexpr const char* kOutputGroup = "Outputs";
 inline constexpr const char* kEngineGroup = "Game-engine rigs";

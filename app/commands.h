@@ -3,6 +3,7 @@
 /// The CLI's commands. Each returns the process exit code; all of the CLI's printing happens in app/.
 
 #include <hyperskin/fit.h>
+#include <hyperskin/io/animation.h>
 #include <hyperskin/synthetic.h>
 
 #include <string>
@@ -18,13 +19,20 @@ struct CommonArgs {
   int threads = 0;  ///< for eval and example (fit has its own, in FitOptions)
 };
 
+/// The animation a command reads (io/animation.h): the inputs, and --rest, --faces, --take, --frames, --fps, --mesh.
+struct InputArgs {
+  std::vector<std::string> inputs;  ///< OBJ files or directories, or one scene file, point cache or .npy
+  io::AnimationSource source;
+};
+
 struct FitArgs {
-  std::string rest;                ///< optional rest OBJ
-  std::vector<std::string> poses;  ///< OBJ files or directories
+  InputArgs input;
   std::string out;                 ///< output directory
   bool write_poses = false;
   bool force = false;
-  std::string gltf;              ///< --gltf FILE.glb; empty = none
+  std::string gltf;              ///< --gltf FILE.glb or FILE.gltf; empty = none
+  double gltf_min_weight = 1e-3;  ///< --gltf-min-weight: weights below are pruned before export
+  bool gltf_no_root = false;      ///< --gltf-no-root: no root joint
   double time_limit = 0;         ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
   std::string preset;            ///< the preset the options started from ("" = none)
   FitOptions options;            ///< the preset's options with the flags given applied
@@ -32,10 +40,15 @@ struct FitArgs {
 };
 
 struct EvalArgs {
-  std::string rest;
+  InputArgs input;
   std::string rig;  ///< a rig directory, a DMAT rig directory or a skin.txt file (io/rig.h)
-  std::vector<std::string> poses;
   bool json = false;
+};
+
+struct ConvertArgs {
+  InputArgs input;
+  std::string out;  ///< directory for rest.obj and poses/*.obj
+  bool force = false;
 };
 
 struct ExampleArgs {
@@ -47,5 +60,9 @@ struct ExampleArgs {
 int run_fit(const FitArgs& args, const CommonArgs& common);
 int run_eval(const EvalArgs& args, const CommonArgs& common);
 int run_example(const ExampleArgs& args, const CommonArgs& common);
+int run_convert(const ConvertArgs& args, const CommonArgs& common);
+
+/// The files an input names (the inputs and the rest pose), which no output may replace.
+std::vector<std::string> input_files(const InputArgs& input);
 
 }  // namespace hyperskin::app

@@ -1,5 +1,5 @@
 // hyperskin eval: a rig (fitted, or a known one) measured against an animation.
-#include <hyperskin/io/obj.h>
+#include <hyperskin/io/animation.h>
 #include <hyperskin/io/report.h>
 #include <hyperskin/io/rig.h>
 #include <hyperskin/metrics.h>
@@ -14,7 +14,7 @@ namespace hyperskin::app {
 int run_eval(const EvalArgs& args, const CommonArgs& common) {
   return run_guarded([&] {
     set_threads(common.threads);
-    const Animation animation = io::read_animation(args.rest, args.poses);
+    const Animation animation = io::read_animation(args.input.inputs, args.input.source);
     const int n = animation.num_vertices(), P = animation.num_poses();
     const Rig rig = io::read_rig(args.rig, animation.pose_names);
     const int H = rig.num_handles();

@@ -8,6 +8,8 @@
 #include <hyperskin/version.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -54,16 +56,25 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const FitOptions& options = args.options;
     validate(options);  // before anything is read or created
     if (!args.gltf.empty()) check_gltf(options);
-    std::vector<std::string> inputs = args.poses;
-    if (!args.rest.empty()) inputs.push_back(args.rest);
+    const std::vector<std::string> inputs = input_files(args.input);
     io::StagedDirectory out(args.out, args.force, inputs, "--out");  // fails now, not after the fit
     std::unique_ptr<io::StagedFile> glb;
-    if (!args.gltf.empty()) glb = std::make_unique<io::StagedFile>("--gltf", args.gltf, args.force, inputs);
+    std::vector<std::string> gltf_files;  // the file, and a .gltf's .bin beside it
+    if (!args.gltf.empty()) {
+      const fs::path target(args.gltf);
+      std::string ext = target.extension().string();
+      std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+      std::vector<std::string> companions;
+      if (ext == ".gltf") companions.push_back(target.stem().string() + ".bin");
+      glb = std::make_unique<io::StagedFile>("--gltf", args.gltf, args.force, inputs, companions);
+      gltf_files.push_back(args.gltf);
+      for (const std::string& c : companions) gltf_files.push_back((target.parent_path() / c).string());
+    }
 
     ProgressPrinter printer(common.verbosity, isatty(STDERR_FILENO));
     auto t = std::chrono::steady_clock::now();
     std::vector<std::string> read_warnings;
-    const Animation animation = io::read_animation(args.rest, args.poses, &read_warnings);
+    const Animation animation = io::read_animation(args.input.inputs, args.input.source, &read_warnings);
     io::RunInfo run;
     run.seconds_read = seconds_since(t);
     const int n = animation.num_vertices(), P = animation.num_poses();
@@ -93,22 +104,40 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                     {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
                      "Running time: " + std::to_string(seconds_since(started) / 60.0) + " (m)",
                      "E_RMS: " + std::to_string(result.metrics.e_rms)});
-      if (glb) io::write_gltf(glb->path(), animation, rig);
+      if (glb) {
+        // The rig as engines will play it: small weights dropped, the error measured again.
+        Rig exported = rig;
+        exported.weights = prune_weights(rig.weights, args.gltf_min_weight, &run.gltf_pruned_weights);
+        run.gltf_metrics = compare_to_rig(animation.rest, animation.poses, exported);
+        io::GltfOptions gltf;
+        gltf.root_joint = !args.gltf_no_root;
+        if (animation.times.empty())
+          gltf.frames_per_second = animation.frames_per_second > 0 ? animation.frames_per_second : 24.0;
+        run.frames_per_second = animation.times.empty() ? gltf.frames_per_second : 0.0;
+        try {
+          io::write_gltf(glb->path(), animation, exported, gltf);
+        } catch (const Error& e) {
+          throw Error(e.code(), glb->as_target(e.what()));
+        }
+        run.gltf = args.gltf;
+        run.gltf_min_weight = args.gltf_min_weight;
+        run.gltf_root_joint = !args.gltf_no_root;
+      }
       if (args.write_poses) {
         const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
         fs::create_directory(out.file("poses"));
         for (int p = 0; p < P; ++p)
           io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
-                        animation.faces);
+                        animation.faces, animation.texcoords, animation.face_texcoords);
         files.push_back("poses/");
       }
       run.seconds_write = seconds_since(t);
       run.command_line = args.command_line;
       run.preset = args.preset;
-      run.rest = args.rest;
-      run.poses = args.poses;
+      run.rest = args.input.source.rest;
+      run.poses = args.input.inputs;
       run.time_limit = args.time_limit;
-      if (glb) run.outputs.push_back(args.gltf);
+      run.outputs = gltf_files;
       run.seconds_total = seconds_since(started);
       io::write_rig_report(out.path(), io::fit_report_json(animation, options, result, run));
     } catch (const Error& e) {  // name the files as the user will know them, not by their staging path
@@ -122,7 +151,15 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       std::snprintf(summary, sizeof summary,
                     "E_RMS %.4g (KG %.3g %%); distance RMS %.3g, max %.3g in the input's units (diagonal %.4g)",
                     m.e_rms, m.kg_error, m.rms_distance * m.diagonal, m.max_distance * m.diagonal, m.diagonal);
-      std::string wrote = listing(args.out, files) + (glb ? " and " + args.gltf : "");
+      std::string wrote = listing(args.out, files);
+      for (const std::string& f : gltf_files) wrote += " and " + f;
+      if (glb) {
+        char exported[160];
+        std::snprintf(exported, sizeof exported, " (as exported, %d weights below %g dropped: E_RMS %.4g, max %.3g)",
+                      run.gltf_pruned_weights, args.gltf_min_weight, run.gltf_metrics.e_rms,
+                      run.gltf_metrics.max_distance * run.gltf_metrics.diagonal);
+        wrote += exported;
+      }
       char seconds[32];
       std::snprintf(seconds, sizeof seconds, "%.2f s", seconds_since(started));
       printer.line("hyperskin: " + std::string(summary) + "; wrote " + wrote + " in " + seconds);

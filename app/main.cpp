@@ -48,6 +48,33 @@ int main(int argc, char** argv) {
   });
   CommonArgs common;
   bool quiet = false, verbose = false;
+  // The animation's inputs, for every command that reads one (io/animation.h).
+  auto add_inputs = [&](CLI::App* cmd, InputArgs& in) {
+    cmd->add_option("inputs", in.inputs,
+                    "Pose OBJ files or directories of them (natural order: 2.obj < 10.obj), or one scene file (.fbx, "
+                    ".glb, .gltf, .dae, .x, ...), point cache (.pc2, .mdd) or .npy (P x N x 3)")
+        ->required()
+        ->group(kInputGroup);
+    cmd->add_option("--rest", in.source.rest,
+                    "Rest pose: an OBJ (default for OBJ and .npy inputs: the first pose), a scene file, or an N x 3 "
+                    ".npy; required for point caches, which hold no faces")
+        ->group(kInputGroup);
+    cmd->add_option("--faces", in.source.faces, "Faces for .npy inputs: an F x 3 .npy of 0-based vertex indices")
+        ->group(kInputGroup);
+    cmd->add_option("--take", in.source.scene.take,
+                    "Scene files: the animation to read, by name or 0-based index (needed when there are several)")
+        ->group(kInputGroup);
+    cmd->add_option("--frames", in.source.scene.frames,
+                    "Scene files: frames A:B or A:B:STEP (frame f at time f / fps; default: every keyframe)")
+        ->group(kInputGroup);
+    cmd->add_option("--fps", in.source.scene.frames_per_second,
+                    "Frame rate: scene files are sampled at this rate (default: at their own keyframes); for other "
+                    "inputs, the rate of their frames, for the glTF animation (default 24)")
+        ->check(CLI::NonNegativeNumber)
+        ->group(kInputGroup);
+    cmd->add_option("--mesh", in.source.scene.meshes, "Scene files: read only this mesh (node or mesh name; repeatable)")
+        ->group(kInputGroup);
+  };
   auto add_verbosity = [&](CLI::App* cmd) {
     cmd->add_flag("-q,--quiet", quiet, "No progress on stderr (warnings and errors still show)")->group(kBasicGroup);
     cmd->add_flag("-v,--verbose", verbose, "A progress line per iteration, not only per stage")->group(kBasicGroup);
@@ -57,11 +84,7 @@ int main(int argc, char** argv) {
   FitArgs fit;
   FitOptionFlags flags;
   CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
-  fit_cmd->add_option("poses", fit.poses, "Pose OBJ files, or directories of them (natural order: 2.obj < 10.obj)")
-      ->required()
-      ->group(kBasicGroup);
-  fit_cmd->add_option("--rest", fit.rest, "Rest-pose OBJ (default: the first pose is the rest pose)")
-      ->group(kBasicGroup);
+  add_inputs(fit_cmd, fit.input);
   flags.add_group(fit_cmd, OptionGroup::basic, kBasicGroup);
   flags.require("handles");
   flags.add_preset(fit_cmd, kBasicGroup);
@@ -75,8 +98,17 @@ int main(int argc, char** argv) {
       ->required()
       ->group(kOutputGroup);
   fit_cmd->add_option("--gltf", fit.gltf,
-                      "Also write a binary glTF 2.0 file (.glb) with the rest mesh, a skin and one keyframe per pose; "
-                      "needs --rigid and at most 8 influences (-K)")
+                      "Also write a glTF 2.0 file with the rest mesh, a skin under one root joint and one keyframe per "
+                      "pose: binary for FILE.glb, JSON with FILE.bin beside it for FILE.gltf; needs --rigid and at "
+                      "most 8 influences (-K)")
+      ->group(kOutputGroup);
+  fit_cmd->add_option("--gltf-min-weight", fit.gltf_min_weight,
+                      "Weights below this are dropped (and each vertex's others renormalised) before the glTF export; "
+                      "the error is measured again after (default 0.001; 0 keeps all)")
+      ->check(CLI::Range(0.0, 0.5))
+      ->group(kOutputGroup);
+  fit_cmd->add_flag("--gltf-no-root", fit.gltf_no_root,
+                    "No root joint above the handles' joints in the glTF (the root is then a plain node)")
       ->group(kOutputGroup);
   fit_cmd->add_flag("--write-poses", fit.write_poses, "Also write the reconstructed poses to OUT/poses/*.obj")
       ->group(kOutputGroup);
@@ -87,8 +119,7 @@ int main(int argc, char** argv) {
   // ---- eval
   EvalArgs eval;
   CLI::App* eval_cmd = cli.add_subcommand("eval", "Measure a rig (fitted, or a known one) against an animation");
-  eval_cmd->add_option("poses", eval.poses, "Pose OBJ files or directories")->required();
-  eval_cmd->add_option("--rest", eval.rest, "Rest-pose OBJ (default: the first pose)");
+  add_inputs(eval_cmd, eval.input);
   eval_cmd->add_option("--rig", eval.rig,
                        "A directory written by 'hyperskin fit', a DMAT rig (weights.dmat and one .Tmat per pose, or "
                        "W.dmat and T.dmat), or a skin.txt file")
@@ -96,6 +127,16 @@ int main(int argc, char** argv) {
   eval_cmd->add_flag("--json", eval.json, "Print the metrics as JSON");
   add_declared(eval_cmd, *find_option("threads"), &common.threads);
   add_verbosity(eval_cmd);
+
+  // ---- convert
+  ConvertArgs convert;
+  CLI::App* convert_cmd = cli.add_subcommand(
+      "convert", "Write any input as the OBJ folder fit reads (OUT/rest.obj, OUT/poses/*.obj), to check or share it");
+  add_inputs(convert_cmd, convert.input);
+  convert_cmd->add_option("-o,--out", convert.out, "Output directory")->required()->group(kOutputGroup);
+  convert_cmd->add_flag("--force", convert.force, "Replace --out if it exists and is not empty")->group(kOutputGroup);
+  add_declared(convert_cmd, *find_option("threads"), &common.threads);
+  add_verbosity(convert_cmd);
 
   // ---- example
   ExampleArgs example;
@@ -134,5 +175,6 @@ int main(int argc, char** argv) {
       return run_fit(fit, common);
     });
   if (eval_cmd->parsed()) return run_eval(eval, common);
+  if (convert_cmd->parsed()) return run_convert(convert, common);
   return run_example(example, common);
 }

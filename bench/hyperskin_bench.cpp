@@ -65,7 +65,7 @@ int main(int argc, char** argv) {
     const std::string dir = data + "/" + name;
     if (!std::filesystem::exists(dir + "/rest.obj")) return;
     workloads.push_back({name + " H=" + std::to_string(handles) + variant, handles,
-                         [dir] { return hyperskin::io::read_animation(dir + "/rest.obj", {dir + "/poses"}); }, refine});
+                         [dir] { return hyperskin::io::read_obj_animation(dir + "/rest.obj", {dir + "/poses"}); }, refine});
   };
   auto rigid4 = [](hyperskin::RefineOptions& r) {
     r.rigid = true;

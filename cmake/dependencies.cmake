@@ -6,6 +6,8 @@ pkg_check_modules(CLP REQUIRED IMPORTED_TARGET clp)
 # glTF export (src/io/gltf.cpp). Debian builds tinygltf as a shared library (see its README.Debian), so no
 # TINYGLTF_IMPLEMENTATION and no stb / nlohmann-json include paths are needed here.
 find_package(TinyGLTF REQUIRED)
+# Scene files other than glTF: FBX, Collada, DirectX, ... (src/io/assimp_reader.cpp).
+find_package(assimp 5.2 REQUIRED)
 # report.json (src/io/report.cpp).
 find_package(nlohmann_json 3.10 REQUIRED)
 if(HYPERSKIN_BUILD_APP OR HYPERSKIN_BUILD_TESTS OR HYPERSKIN_BUILD_BENCH)

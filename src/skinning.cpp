@@ -17,4 +17,23 @@ Eigen::MatrixXd skin(const Eigen::MatrixXd& rest, const Rig& rig) {
   return out;
 }
 
+Eigen::MatrixXd prune_weights(const Eigen::MatrixXd& weights, double threshold, int* pruned) {
+  Eigen::MatrixXd out = weights;
+  int count = 0;
+  for (Eigen::Index i = 0; i < out.rows(); ++i) {
+    Eigen::Index largest;
+    out.row(i).maxCoeff(&largest);
+    for (Eigen::Index j = 0; j < out.cols(); ++j)
+      if (out(i, j) != 0 && out(i, j) < threshold && j != largest) out(i, j) = 0, ++count;
+    if (out(i, largest) < threshold && out(i, largest) != 0) {  // every entry below the threshold: the largest alone
+      for (Eigen::Index j = 0; j < out.cols(); ++j)
+        if (j != largest && out(i, j) != 0) out(i, j) = 0, ++count;
+    }
+    const double sum = out.row(i).sum();
+    if (sum > 0) out.row(i) /= sum;
+  }
+  if (pruned) *pruned = count;
+  return out;
+}
+
 }  // namespace hyperskin

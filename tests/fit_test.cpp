@@ -139,7 +139,7 @@ TEST(Fit, SameResultForOneAndTwoThreads) {
 TEST(Fit, CylinderDatasetRecoversTheTrueRig) {
   const std::string dir = std::string(HYPERSKIN_DATA_DIR) + "/cylinder";
   if (!std::filesystem::exists(dir + "/rest.obj")) GTEST_SKIP() << "no " << dir;
-  const Animation a = io::read_animation(dir + "/rest.obj", {dir + "/poses"});
+  const Animation a = io::read_obj_animation(dir + "/rest.obj", {dir + "/poses"});
   FitOptions fo;
   fo.handles = 4;
   fo.simplex.max_sweeps = 200;  // run the simplex to convergence: the weights, not just the error, are compared

@@ -2,6 +2,7 @@
 // matrices, JOINTS_n/WEIGHTS_n), which must reproduce hyperskin::skin; the Khronos validator must find no error.
 #include <gtest/gtest.h>
 #include <hyperskin/io/gltf.h>
+#include <hyperskin/io/scene.h>
 #include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
 #include <sys/wait.h>
@@ -247,10 +248,13 @@ TEST(Gltf, RoundTripReproducesTheSkinning) {
   ASSERT_EQ(model.skins.size(), 1u);
   ASSERT_EQ(model.animations.size(), 1u);
   const tinygltf::Skin& skin = model.skins[0];
-  EXPECT_EQ(skin.joints.size(), 10u);
+  // One root joint (joint 0, the skeleton), the parent of the 10 handles' joints.
+  ASSERT_EQ(skin.joints.size(), 11u);
   ASSERT_GE(skin.skeleton, 0);
-  EXPECT_EQ(model.nodes[skin.skeleton].name, "tube_skeleton");
-  EXPECT_EQ(model.nodes[skin.skeleton].children, skin.joints);
+  EXPECT_EQ(skin.joints[0], skin.skeleton);
+  EXPECT_EQ(model.nodes[skin.skeleton].name, "tube_root");
+  EXPECT_EQ(model.nodes[skin.skeleton].children, std::vector<int>(skin.joints.begin() + 1, skin.joints.end()));
+  for (int j = 1; j <= 10; ++j) EXPECT_EQ(model.nodes[skin.joints[j]].name, "handle_" + std::to_string(j - 1));
   EXPECT_EQ(model.animations[0].name, "tube");
   const tinygltf::Primitive& primitive = model.meshes.at(0).primitives.at(0);
   EXPECT_EQ(primitive.mode, TINYGLTF_MODE_TRIANGLES);
@@ -280,7 +284,7 @@ TEST(Gltf, RoundTripReproducesTheSkinning) {
       if (w == 0) {
         EXPECT_EQ(j, 0) << i;
       } else {
-        EXPECT_NEAR(w, ex.rig.weights(i, static_cast<int>(j)), 1e-6) << i;
+        EXPECT_NEAR(w, ex.rig.weights(i, static_cast<int>(j) - 1), 1e-6) << i;  // joint j ≥ 1 is handle j − 1
       }
       sum += w, nonzero += w != 0;
     }
@@ -325,6 +329,75 @@ TEST(Gltf, RoundTripReproducesTheSkinning) {
     EXPECT_EQ(position.minValues[k], static_cast<float>(ex.animation.rest.col(k).minCoeff()));
     EXPECT_EQ(position.maxValues[k], static_cast<float>(ex.animation.rest.col(k).maxCoeff()));
   }
+}
+
+TEST(Gltf, WithoutTheRootJointTheHandlesAreTheJoints) {
+  TempDir dir;
+  const std::string path = dir.file("rig.glb");
+  const RigidExample ex = rigid_example(4, 6, 3);
+  GltfOptions options;
+  options.root_joint = false;
+  write_gltf(path, ex.animation, ex.rig, options);
+  const tinygltf::Model model = load_glb(path);
+  const tinygltf::Skin& skin = model.skins.at(0);
+  EXPECT_EQ(skin.joints.size(), 4u);
+  EXPECT_EQ(model.nodes.at(skin.skeleton).name, "hyperskin_skeleton");
+  EXPECT_EQ(model.nodes[skin.skeleton].children, skin.joints);
+  EXPECT_LT(relative_error(skin_from_gltf(model), hyperskin::skin(ex.animation.rest, ex.rig), ex.animation.rest), 1e-5);
+}
+
+TEST(Gltf, JsonTexcoordsMeshesAndTimesReachTheFile) {
+  // A .gltf name writes JSON with its buffer in a .bin beside it; texture coordinates (split at a seam), the
+  // animation's meshes and its frame times go into the file; our own reader plays it back.
+  TempDir dir;
+  RigidExample ex = rigid_example(3, 5, 2);
+  Animation& a = ex.animation;
+  const int n = a.num_vertices();
+  a.mesh_names = {"body", "tail"};
+  a.mesh_offsets = {0, n / 2, n};
+  {  // two separate pieces, as merged scene meshes are: no face across the split
+    std::vector<int> kept;
+    for (Eigen::Index f = 0; f < a.faces.rows(); ++f)
+      if ((a.faces.row(f).array() < n / 2).all() || (a.faces.row(f).array() >= n / 2).all()) kept.push_back(f);
+    a.faces = Eigen::MatrixXi(a.faces(kept, Eigen::all));
+  }
+  a.texcoords = Eigen::MatrixXd::Random(n + 1, 2);
+  a.face_texcoords = a.faces;
+  a.face_texcoords(0, 0) = n;  // a seam: vertex faces(0, 0) has a second texture coordinate
+  for (int p = 0; p < 5; ++p) a.times.push_back(0.5 + 0.1 * p * p);
+  const std::string path = dir.file("rig.gltf");
+  write_gltf(path, a, ex.rig);
+  ASSERT_TRUE(std::filesystem::exists(dir.file("rig.bin")));
+  const std::string json = read_file(path);
+  EXPECT_NE(json.find("\"uri\": \"rig.bin\""), std::string::npos);
+  EXPECT_EQ(json.find("base64"), std::string::npos);
+  tinygltf::TinyGLTF loader;
+  tinygltf::Model model;
+  std::string err, warn;
+  ASSERT_TRUE(loader.LoadASCIIFromFile(&model, &err, &warn, path)) << err;
+  ASSERT_EQ(model.meshes.size(), 2u);
+  EXPECT_EQ(model.meshes[0].name, "body");
+  EXPECT_EQ(model.meshes[1].name, "tail");
+  const tinygltf::Primitive& body = model.meshes[0].primitives.at(0);
+  ASSERT_EQ(body.attributes.count("TEXCOORD_0"), 1u);
+  const std::vector<double> uv = accessor_values(model, body.attributes.at("TEXCOORD_0"));
+  EXPECT_EQ(model.accessors.at(body.attributes.at("POSITION")).count, static_cast<std::size_t>(n / 2 + 1));  // + the seam copy
+  const int v1 = a.faces(1, 0);  // a vertex of the first mesh with its own texture coordinate: v flipped (glTF's v is down)
+  if (v1 < n / 2) {
+    EXPECT_NEAR(uv[2 * v1], a.texcoords(a.face_texcoords(1, 0), 0), 1e-6);
+    EXPECT_NEAR(uv[2 * v1 + 1], 1 - a.texcoords(a.face_texcoords(1, 0), 1), 1e-6);
+  }
+  const std::vector<double> times = accessor_values(model, model.animations.at(0).samplers.at(0).input);
+  ASSERT_EQ(times.size(), 5u);
+  for (int p = 0; p < 5; ++p) EXPECT_NEAR(times[p], a.times[p], 1e-6);
+  // Read back by hyperskin's scene reader: the same skin, both meshes, the same times.
+  const Animation back = hyperskin::io::read_scene(path);
+  EXPECT_EQ(back.mesh_names, a.mesh_names);
+  EXPECT_EQ(back.num_vertices(), n);
+  ASSERT_EQ(back.num_poses(), 5);
+  EXPECT_LT(relative_error(back.poses, hyperskin::skin(a.rest, ex.rig), a.rest), 1e-5);
+  for (int p = 0; p < 5; ++p) EXPECT_NEAR(back.times[p], a.times[p], 1e-6);
+  EXPECT_EQ(back.texcoords.rows(), n + 1);
 }
 
 TEST(Gltf, AtMostFourInfluencesUseOneJointSet) {
@@ -389,7 +462,7 @@ TEST(Gltf, NoPosesMeansNoAnimation) {
   write_gltf(path, ex.animation.rest, ex.animation.faces, ex.rig.weights, Eigen::MatrixXd(0, 3));
   const tinygltf::Model model = load_glb(path);
   EXPECT_TRUE(model.animations.empty());
-  EXPECT_EQ(model.skins.at(0).joints.size(), 3u);
+  EXPECT_EQ(model.skins.at(0).joints.size(), 4u);  // the root joint and 3 handles
 }
 
 TEST(Gltf, RefusesTransformsThatAreNotRotations) {

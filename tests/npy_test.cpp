@@ -109,6 +109,22 @@ TEST(Npy, ReadsFloat32AndFortranOrder) {
   EXPECT_EQ(array.data, (std::vector<double>{7, 8}));
 }
 
+TEST(Npy, IntegerArraysAreReadAsDoubles) {
+  // numpy's default integer type (int64) for faces, and the smaller ones; signed values sign-extended.
+  TempDir dir;
+  const std::string path = dir.file("faces.npy");
+  std::string data;
+  for (std::int64_t v : {0LL, 1LL, 2LL, -3LL, 4000000000LL, 5LL}) data.append(reinterpret_cast<const char*>(&v), 8);
+  write_file(path, npy_bytes("{'descr': '<i8', 'fortran_order': False, 'shape': (2, 3), }", data));
+  EXPECT_EQ(read_npy(path).data, (std::vector<double>{0, 1, 2, -3, 4000000000.0, 5}));
+  std::string small;
+  for (std::int16_t v : {7, -2}) small.append(reinterpret_cast<const char*>(&v), 2);
+  write_file(path, npy_bytes("{'descr': '<i2', 'fortran_order': False, 'shape': (2,), }", small));
+  EXPECT_EQ(read_npy(path).data, (std::vector<double>{7, -2}));
+  write_file(path, npy_bytes("{'descr': '|u1', 'fortran_order': False, 'shape': (2,), }", std::string("\xff\x01")));
+  EXPECT_EQ(read_npy(path).data, (std::vector<double>{255, 1}));
+}
+
 TEST(Npy, Errors) {
   TempDir dir;
   const std::string path = dir.file("bad.npy");
@@ -125,7 +141,7 @@ TEST(Npy, Errors) {
   check(npy_bytes(good_dict, six.substr(0, 47)), "shorter than its header says");
   check(npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (4000000000, 4000000000, 4000000000), }", six),
         "shorter than its header says");
-  check(npy_bytes("{'descr': '<i4', 'fortran_order': False, 'shape': (2, 3), }", six), "unsupported dtype '<i4'");
+  check(npy_bytes("{'descr': '<c16', 'fortran_order': False, 'shape': (2, 3), }", six), "unsupported dtype '<c16'");
   check(npy_bytes("{'descr': '>f8', 'fortran_order': False, 'shape': (2, 3), }", six), "unsupported dtype");
   check(npy_bytes("{'descr': '<f8', 'fortran_order': Maybe, 'shape': (2, 3), }", six), "malformed .npy header");
   check(npy_bytes("{'descr': '<f8', 'shape': (2, 3), }", six), "malformed .npy header");

@@ -216,13 +216,44 @@ TEST(NaturalLess, NumericAware) {
   EXPECT_EQ(names, (std::vector<std::string>{"1.obj", "2.obj", "3.obj", "10.obj", "20.obj", "100.obj", "204.obj"}));
 }
 
-TEST(ListObjFiles, NaturalOrderCaseInsensitiveRegularFilesOnly) {
+TEST(ListObjFiles, NaturalOrderCaseInsensitive) {
   TempDir dir;
   for (const char* name : {"10.obj", "2.obj", "1.OBJ", "notes.txt", "3.obj.bak"})
     write_file(dir.file(name), "v 0 0 0\n");
-  fs::create_directory(dir.file("4.obj"));  // a directory, not a mesh
   const std::vector<std::string> files = list_obj_files(dir.path().string());
   EXPECT_EQ(files, (std::vector<std::string>{dir.file("1.OBJ"), dir.file("2.obj"), dir.file("10.obj")}));
+}
+
+TEST(ListObjFiles, AnEntryNamedLikeAPoseThatIsNoFileIsAnError) {
+  // Never silently skipped: a directory or a broken link named *.obj would drop a pose from the animation.
+  TempDir dir;
+  write_file(dir.file("1.obj"), "v 0 0 0\n");
+  fs::create_directory(dir.file("2.obj"));
+  expect_error([&] { list_obj_files(dir.path().string()); }, ErrorCode::InvalidInput, {"2.obj", "a directory"});
+  fs::remove(dir.file("2.obj"));
+  fs::create_symlink(dir.file("missing.obj"), dir.file("3.obj"));
+  expect_error([&] { list_obj_files(dir.path().string()); }, ErrorCode::InvalidInput, {"3.obj", "broken link"});
+}
+
+TEST(ReadObj, TextureCoordinatesPerFaceCorner) {
+  TempDir dir;
+  const std::string path = dir.file("uv.obj");
+  // A quad with a UV seam: vertex 1 has two texture coordinates.
+  write_file(path, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvt 0.5 0.5\n"
+                   "f 1/1 2/2 3/3\nf 1/1 3/5/1 4/4\n");
+  const ObjMesh m = read_obj(path);
+  ASSERT_EQ(m.texcoords.rows(), 5);
+  EXPECT_EQ(m.face_texcoords, (Eigen::MatrixXi(2, 3) << 0, 1, 2, 0, 4, 3).finished());
+  // Written back with `vt` and `f a/b`, and read again alike.
+  write_obj(dir.file("back.obj"), m.vertices, m.faces, m.texcoords, m.face_texcoords);
+  const ObjMesh back = read_obj(dir.file("back.obj"));
+  EXPECT_EQ(back.face_texcoords, m.face_texcoords);
+  EXPECT_EQ(back.texcoords, m.texcoords);
+  // Faces without texture indices, or indices to `vt` lines that do not exist, leave the mesh without them.
+  write_file(path, "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1/1 2/2 3/3\n");
+  EXPECT_EQ(read_obj(path).texcoords.rows(), 0);
+  write_file(path, "v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nf 1/1 2 3\n");
+  EXPECT_EQ(read_obj(path).texcoords.rows(), 0);
 }
 
 TEST(ListObjFiles, Errors) {
@@ -245,7 +276,7 @@ TEST(ReadAnimation, RestAndPoseDirectory) {
   write_pose(dir.file("rest.obj"), 0.5);
   fs::create_directory(dir.file("poses"));
   for (int p : {1, 2, 10}) write_pose(dir.file("poses/" + std::to_string(p) + ".obj"), p);
-  const hyperskin::Animation animation = read_animation(dir.file("rest.obj"), {dir.file("poses")});
+  const hyperskin::Animation animation = read_obj_animation(dir.file("rest.obj"), {dir.file("poses")});
   ASSERT_EQ(animation.num_vertices(), 3);
   ASSERT_EQ(animation.num_poses(), 3);
   EXPECT_EQ(animation.pose_names, (std::vector<std::string>{"1", "2", "10"}));
@@ -267,7 +298,7 @@ TEST(ReadAnimation, FirstPoseIsRestWhenNoRestGiven) {
   fs::create_directory(dir.file("more"));
   write_pose(dir.file("more/f1.obj"), 1);
   write_pose(dir.file("more/f2.obj"), 2);
-  const hyperskin::Animation animation = read_animation("", {dir.file("f0.obj"), dir.file("more")});
+  const hyperskin::Animation animation = read_obj_animation("", {dir.file("f0.obj"), dir.file("more")});
   EXPECT_EQ(animation.num_poses(), 2);
   EXPECT_EQ(animation.pose_names, (std::vector<std::string>{"f1", "f2"}));
   EXPECT_EQ(animation.rest(0, 0), 0.0);
@@ -283,30 +314,30 @@ TEST(ReadAnimation, Errors) {
   write_file(dir.file("3.obj"), "v 0 0 0\nv 1 1 x\n");
   expect_error(
       [&] {
-        read_animation(dir.file("rest.obj"), {dir.file("1.obj"), dir.file("2.obj")});
+        read_obj_animation(dir.file("rest.obj"), {dir.file("1.obj"), dir.file("2.obj")});
       },
       ErrorCode::InvalidInput, {dir.file("2.obj"), "4 vertices", "has 3"});
   // The first failing pose by index is reported, whatever the thread timing.
   for (int trial = 0; trial < 5; ++trial)
     expect_error(
         [&] {
-          read_animation(dir.file("rest.obj"), {dir.file("1.obj"), dir.file("3.obj"), dir.file("2.obj")});
+          read_obj_animation(dir.file("rest.obj"), {dir.file("1.obj"), dir.file("3.obj"), dir.file("2.obj")});
         },
         ErrorCode::InvalidInput, {dir.file("3.obj") + ":2:"});
-  expect_error([&] { read_animation(dir.file("rest.obj"), {dir.file("missing.obj")}); }, ErrorCode::Io,
+  expect_error([&] { read_obj_animation(dir.file("rest.obj"), {dir.file("missing.obj")}); }, ErrorCode::Io,
                {dir.file("missing.obj")});
-  expect_error([&] { read_animation(dir.file("rest.obj"), {}); }, ErrorCode::InvalidInput, {"no pose"});
-  expect_error([&] { read_animation("", {dir.file("1.obj")}); }, ErrorCode::InvalidInput, {dir.file("1.obj")});
-  expect_error([&] { read_animation("", {}); }, ErrorCode::InvalidInput, {"no pose"});
+  expect_error([&] { read_obj_animation(dir.file("rest.obj"), {}); }, ErrorCode::InvalidInput, {"no pose"});
+  expect_error([&] { read_obj_animation("", {dir.file("1.obj")}); }, ErrorCode::InvalidInput, {dir.file("1.obj")});
+  expect_error([&] { read_obj_animation("", {}); }, ErrorCode::InvalidInput, {"no pose"});
   fs::create_directory(dir.file("empty"));
-  expect_error([&] { read_animation(dir.file("rest.obj"), {dir.file("empty")}); }, ErrorCode::InvalidInput,
+  expect_error([&] { read_obj_animation(dir.file("rest.obj"), {dir.file("empty")}); }, ErrorCode::InvalidInput,
                {dir.file("empty")});
 }
 
 TEST(ReadAnimation, CylinderDataset) {
   const fs::path root = fs::path(HYPERSKIN_DATA_DIR) / "cylinder";
   if (!fs::exists(root / "rest.obj")) GTEST_SKIP() << "no dataset at " << root;
-  const hyperskin::Animation animation = read_animation((root / "rest.obj").string(), {(root / "poses").string()});
+  const hyperskin::Animation animation = read_obj_animation((root / "rest.obj").string(), {(root / "poses").string()});
   EXPECT_EQ(animation.num_vertices(), 420);
   EXPECT_EQ(animation.num_poses(), 4);
   EXPECT_GT(animation.faces.rows(), 0);
@@ -326,7 +357,7 @@ TEST(ReadAnimation, APoseWithAnotherFaceCountGivesTheFacesDifferWarning) {
   two << 0, 1, 2, 2, 1, 0;
   write_obj(dir.file("1.obj"), v, two);
   std::vector<std::string> warnings;
-  const hyperskin::Animation animation = read_animation(dir.file("rest.obj"), {dir.file("1.obj")}, &warnings);
+  const hyperskin::Animation animation = read_obj_animation(dir.file("rest.obj"), {dir.file("1.obj")}, &warnings);
   EXPECT_EQ(animation.faces, Eigen::RowVector3i(0, 1, 2));  // the rest pose's
   ASSERT_EQ(warnings.size(), 1u);
   EXPECT_NE(warnings[0].find("faces differ from the rest pose"), std::string::npos) << warnings[0];

@@ -254,7 +254,7 @@ TEST(Refine, MoreInfluencesThanHandlesIsNoLimit) {
 TEST(Refine, RealDataPassesAreMonotoneAndMeetTheRigidTarget) {
   const std::string dir = std::string(HYPERSKIN_DATA_DIR) + "/pcow";
   if (!std::filesystem::exists(dir + "/rest.obj")) GTEST_SKIP() << dir << " not found";
-  const Animation a = io::read_animation(dir + "/rest.obj", {dir + "/poses"});
+  const Animation a = io::read_obj_animation(dir + "/rest.obj", {dir + "/poses"});
   FitOptions o;
   o.handles = 18;
   o.refine.rigid = true;

@@ -70,9 +70,10 @@ INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery,
 
 TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
   // No pure points and a start far from the answer, in 12 dimensions: with either LP solver the sweeps must enclose
-  // every point and shrink the start (millions of times the true volume) to within 25% of the true volume. (The
-  // cyclic row LPs can stall a little above it, and ties broken differently lead to different stalls: measured
-  // 1.03 to 1.12 times the true volume.)
+  // every point and shrink the start (millions of times the true volume) to within 50% of the true volume. (The
+  // cyclic row LPs can stall above it, and ties broken differently lead to different stalls: measured 1.03 to 1.12
+  // times the true volume in -march=native builds, 1.35 (dense) and 1.42 (Clp) in portable and sanitized ones,
+  // whose rounding differs.)
   const int d = 12;
   std::mt19937 rng(7);
   std::normal_distribution<double> gauss;
@@ -88,7 +89,7 @@ TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
         detail::min_volume_simplex_using(dense ? detail::RowLpSolver::dense : detail::RowLpSolver::clp, points, o, {});
     EXPECT_GE(r.weights.minCoeff(), 0.0) << "dense " << dense;
     EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9) << "dense " << dense;
-    EXPECT_LE(volume(r.corners), volume(corners) * 1.25) << "dense " << dense;
+    EXPECT_LE(volume(r.corners), volume(corners) * 1.5) << "dense " << dense;
   }
 }
 

@@ -115,6 +115,16 @@ struct Animation {
   Eigen::MatrixXd poses;
   std::vector<std::string> pose_names;  ///< P names (file stems), used when writing reconstructed poses
 
+  // What the input says beyond the positions, carried through to the outputs (all optional; the fit ignores them).
+  Eigen::MatrixXd texcoords;       ///< T by 2 texture coordinates (u, v; v up, as in OBJ), or empty
+  Eigen::MatrixXi face_texcoords;  ///< F by 3: each face corner's row of texcoords, or empty
+  std::vector<double> times;       ///< P seconds: each pose's time in the input's animation, or empty if unknown
+  double frames_per_second = 0;    ///< the input's frame rate, or 0 if unknown
+  /// The meshes merged into this animation (scene files), in order: mesh k holds the vertices
+  /// mesh_offsets[k] .. mesh_offsets[k+1] − 1 (K names, K + 1 offsets); empty for a single unnamed mesh.
+  std::vector<std::string> mesh_names;
+  std::vector<int> mesh_offsets;
+
   int num_vertices() const { return static_cast<int>(rest.rows()); }
   int num_poses() const { return static_cast<int>(poses.rows() / 3); }
   /// Pose p as an N by 3 matrix.

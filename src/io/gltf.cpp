@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <filesystem>
+#include <map>
 #include <sstream>
 #include <string_view>
 #include <vector>
@@ -255,92 +257,184 @@ std::vector<float> weight_slots(const std::vector<Influences>& influences, int s
 
 }  // namespace
 
-void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces,
+namespace {
+
+/// The glTF vertices of one mesh: its vertices in order (glTF vertex k is the mesh's vertex first + k), each with
+/// the texture coordinate of its first face corner, then a copy of a vertex for each other texture coordinate its
+/// corners use (a vertex on a UV seam).
+struct MeshVertices {
+  std::vector<int> vertex;             // the Animation vertex of each glTF vertex
+  std::vector<int> texcoord;           // its row of texcoords, or −1
+  std::vector<std::uint32_t> indices;  // 3 per face, into the glTF vertices
+};
+
+/// Whether the scene's texture coordinates can be exported: one per face corner, each a row of texcoords.
+bool has_texcoords(const Animation& scene) {
+  return scene.texcoords.rows() > 0 && scene.texcoords.cols() == 2 && scene.texcoords.allFinite() &&
+         scene.face_texcoords.rows() == scene.faces.rows() && scene.face_texcoords.cols() == 3 &&
+         scene.faces.rows() > 0 && scene.face_texcoords.minCoeff() >= 0 &&
+         scene.face_texcoords.maxCoeff() < scene.texcoords.rows();
+}
+
+MeshVertices mesh_vertices(const Animation& scene, int first, int last) {
+  MeshVertices out;
+  const bool uv = has_texcoords(scene);
+  for (int v = first; v < last; ++v) out.vertex.push_back(v), out.texcoord.push_back(-1);
+  std::map<std::pair<int, int>, std::uint32_t> copies;  // (vertex, texcoord) → its seam copy
+  for (Eigen::Index f = 0; f < scene.faces.rows(); ++f) {
+    const int v0 = scene.faces(f, 0);
+    if (v0 < first || v0 >= last) continue;  // another mesh's face
+    for (int c = 0; c < 3; ++c) {
+      const int v = scene.faces(f, c), t = uv ? scene.face_texcoords(f, c) : -1;
+      const bool inside = v >= first && v < last;  // a face that reaches into another mesh gets a copy of the vertex
+      std::uint32_t index = static_cast<std::uint32_t>(inside ? v - first : 0);
+      if (inside && uv && out.texcoord[index] < 0) {
+        out.texcoord[index] = t;
+      } else if (!inside || (uv && out.texcoord[index] != t)) {
+        const auto [it, fresh] = copies.emplace(std::pair{v, t}, static_cast<std::uint32_t>(out.vertex.size()));
+        if (fresh) out.vertex.push_back(v), out.texcoord.push_back(t);
+        index = it->second;
+      }
+      out.indices.push_back(index);
+    }
+  }
+  return out;
+}
+
+bool ends_with_gltf(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".gltf";
+}
+
+}  // namespace
+
+void write_gltf(const std::string& path, const Animation& scene, const Eigen::MatrixXd& rest,
                 const Eigen::MatrixXd& weights, const Eigen::MatrixXd& transforms, const GltfOptions& options) {
+  const Eigen::MatrixXi& faces = scene.faces;
   check_inputs(path + ": cannot export as glTF: ", rest, faces, weights, transforms, options);
   const int n = static_cast<int>(rest.rows()), h = static_cast<int>(weights.cols());
   const int num_poses = static_cast<int>(transforms.rows() / 12);
+  const bool times_given = static_cast<int>(scene.times.size()) == num_poses && num_poses > 0;
+  const bool json = ends_with_gltf(path);
+  // The meshes: the scene's, or one for all vertices.
+  std::vector<std::string> mesh_names = scene.mesh_names;
+  std::vector<int> offsets = scene.mesh_offsets;
+  if (mesh_names.empty() || offsets.size() != mesh_names.size() + 1 || offsets.back() != n || offsets.front() != 0) {
+    mesh_names = {options.name};
+    offsets = {0, n};
+  }
+  for (std::string& name : mesh_names)
+    if (!is_valid_utf8(name)) name = options.name;
+  const int joint_offset = options.root_joint ? 1 : 0;  // the root joint is joint 0 of the skin
 
   ModelBuilder builder;
   tinygltf::Model& model = builder.model();
   model.asset.version = "2.0";
   model.asset.generator = "hyperskin";
-
-  // ---- The mesh.
-  tinygltf::Primitive primitive;
-  {
-    std::vector<float> positions;
-    positions.reserve(static_cast<std::size_t>(3 * n));
-    std::vector<double> min(3, INFINITY), max(3, -INFINITY);
-    for (int i = 0; i < n; ++i)
-      for (int k = 0; k < 3; ++k) {
-        const float x = static_cast<float>(rest(i, k));
-        positions.push_back(x);
-        min[k] = std::min<double>(min[k], x), max[k] = std::max<double>(max[k], x);
-      }
-    const int view = builder.add_view(positions, TINYGLTF_TARGET_ARRAY_BUFFER, "positions");
-    primitive.attributes["POSITION"] = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3,
-                                                            n, std::move(min), std::move(max));
-  }
-  if (faces.rows() > 0) {
-    const int view = builder.add_view(vertex_normals(rest, faces), TINYGLTF_TARGET_ARRAY_BUFFER, "normals");
-    primitive.attributes["NORMAL"] =
-        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, n);
-  }
+  const std::vector<float> normals = faces.rows() > 0 ? vertex_normals(rest, faces) : std::vector<float>();
   const std::vector<Influences> influences = vertex_influences(weights);
   int most_influences = 0;
   for (const Influences& inf : influences) most_influences = std::max(most_influences, inf.count);
   const int num_sets = most_influences > kSlotsPerSet ? 2 : 1;
-  for (int set = 0; set < num_sets; ++set) {
-    const std::string suffix = "_" + std::to_string(set);
-    int joints_view, joint_type;
-    if (h <= 256) {
-      joints_view =
-          builder.add_view(joint_slots<std::uint8_t>(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER, "joints" + suffix);
-      joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
-    } else {
-      joints_view = builder.add_view(joint_slots<std::uint16_t>(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER,
-                                     "joints" + suffix);
-      joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
-    }
-    primitive.attributes["JOINTS" + suffix] = builder.add_accessor(joints_view, 0, joint_type, TINYGLTF_TYPE_VEC4, n);
-    const int weights_view =
-        builder.add_view(weight_slots(influences, set), TINYGLTF_TARGET_ARRAY_BUFFER, "weights" + suffix);
-    primitive.attributes["WEIGHTS" + suffix] =
-        builder.add_accessor(weights_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC4, n);
-  }
-  if (faces.rows() > 0) {
-    std::vector<std::uint32_t> indices;
-    indices.reserve(static_cast<std::size_t>(3 * faces.rows()));
-    for (Eigen::Index f = 0; f < faces.rows(); ++f)
-      for (int k = 0; k < 3; ++k) indices.push_back(static_cast<std::uint32_t>(faces(f, k)));
-    const int view = builder.add_view(indices, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER, "indices");
-    primitive.indices =
-        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR, indices.size());
-    primitive.mode = TINYGLTF_MODE_TRIANGLES;
-  } else {
-    primitive.mode = TINYGLTF_MODE_POINTS;
-  }
-  tinygltf::Mesh mesh;
-  mesh.name = options.name;
-  mesh.primitives.push_back(std::move(primitive));
-  model.meshes.push_back(std::move(mesh));
+  const int joint_count = h + joint_offset;
 
-  // ---- Nodes: 0 the mesh, 1 the skeleton root, 2 + j joint j. The skinned mesh node is a root without a transform
-  // of its own (glTF ignores it for skinned meshes, and the validator warns about one).
+  // ---- The meshes: one glTF mesh (one primitive) per mesh of the scene.
+  for (size_t m = 0; m < mesh_names.size(); ++m) {
+    const MeshVertices mv = mesh_vertices(scene, offsets[m], offsets[m + 1]);
+    const std::size_t count = mv.vertex.size();
+    if (count == 0) continue;
+    const std::string suffix_name = mesh_names.size() > 1 ? " " + mesh_names[m] : "";
+    tinygltf::Primitive primitive;
+    {
+      std::vector<float> positions;
+      positions.reserve(3 * count);
+      std::vector<double> min(3, INFINITY), max(3, -INFINITY);
+      for (int v : mv.vertex)
+        for (int k = 0; k < 3; ++k) {
+          const float x = static_cast<float>(rest(v, k));
+          positions.push_back(x);
+          min[k] = std::min<double>(min[k], x), max[k] = std::max<double>(max[k], x);
+        }
+      const int view = builder.add_view(positions, TINYGLTF_TARGET_ARRAY_BUFFER, "positions" + suffix_name);
+      primitive.attributes["POSITION"] = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT,
+                                                              TINYGLTF_TYPE_VEC3, count, std::move(min), std::move(max));
+    }
+    if (!normals.empty()) {
+      std::vector<float> out;
+      out.reserve(3 * count);
+      for (int v : mv.vertex) out.insert(out.end(), normals.begin() + 3 * v, normals.begin() + 3 * v + 3);
+      const int view = builder.add_view(out, TINYGLTF_TARGET_ARRAY_BUFFER, "normals" + suffix_name);
+      primitive.attributes["NORMAL"] = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC3, count);
+    }
+    if (std::any_of(mv.texcoord.begin(), mv.texcoord.end(), [](int t) { return t >= 0; })) {
+      std::vector<float> uv;
+      uv.reserve(2 * count);
+      for (int t : mv.texcoord) {
+        uv.push_back(t >= 0 ? static_cast<float>(scene.texcoords(t, 0)) : 0.0f);
+        uv.push_back(t >= 0 ? static_cast<float>(1.0 - scene.texcoords(t, 1)) : 0.0f);  // glTF's v is down
+      }
+      const int view = builder.add_view(uv, TINYGLTF_TARGET_ARRAY_BUFFER, "texcoords" + suffix_name);
+      primitive.attributes["TEXCOORD_0"] =
+          builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC2, count);
+    }
+    std::vector<Influences> mesh_influences;
+    mesh_influences.reserve(count);
+    for (int v : mv.vertex) {
+      Influences inf = influences[static_cast<std::size_t>(v)];
+      for (int k = 0; k < inf.count; ++k) inf.joint[k] += joint_offset;
+      mesh_influences.push_back(inf);
+    }
+    for (int set = 0; set < num_sets; ++set) {
+      const std::string suffix = "_" + std::to_string(set);
+      int joints_view, joint_type;
+      if (joint_count <= 256) {
+        joints_view = builder.add_view(joint_slots<std::uint8_t>(mesh_influences, set), TINYGLTF_TARGET_ARRAY_BUFFER,
+                                       "joints" + suffix + suffix_name);
+        joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+      } else {
+        joints_view = builder.add_view(joint_slots<std::uint16_t>(mesh_influences, set), TINYGLTF_TARGET_ARRAY_BUFFER,
+                                       "joints" + suffix + suffix_name);
+        joint_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT;
+      }
+      primitive.attributes["JOINTS" + suffix] =
+          builder.add_accessor(joints_view, 0, joint_type, TINYGLTF_TYPE_VEC4, count);
+      const int weights_view = builder.add_view(weight_slots(mesh_influences, set), TINYGLTF_TARGET_ARRAY_BUFFER,
+                                                "weights" + suffix + suffix_name);
+      primitive.attributes["WEIGHTS" + suffix] =
+          builder.add_accessor(weights_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_VEC4, count);
+    }
+    if (!mv.indices.empty()) {
+      const int view = builder.add_view(mv.indices, TINYGLTF_TARGET_ELEMENT_ARRAY_BUFFER, "indices" + suffix_name);
+      primitive.indices = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT, TINYGLTF_TYPE_SCALAR,
+                                               mv.indices.size());
+      primitive.mode = TINYGLTF_MODE_TRIANGLES;
+    } else {
+      primitive.mode = TINYGLTF_MODE_POINTS;
+    }
+    tinygltf::Mesh mesh;
+    mesh.name = mesh_names[m];
+    mesh.primitives.push_back(std::move(primitive));
+    model.meshes.push_back(std::move(mesh));
+  }
+  const int num_meshes = static_cast<int>(model.meshes.size());
+
+  // ---- Nodes: the mesh nodes, the skeleton root, then joint j = handle j. The skinned mesh nodes are roots
+  // without a transform of their own (glTF ignores it for skinned meshes, and the validator warns about one). With
+  // root_joint the skeleton root is itself joint 0 of the skin (engines want one root joint).
   const Eigen::MatrixXd centres = joint_centres(rest, weights);
-  constexpr int kMeshNode = 0, kRootNode = 1, kFirstJoint = 2;
-  {
+  const int root_node = num_meshes, first_joint = num_meshes + 1;
+  for (int m = 0; m < num_meshes; ++m) {
     tinygltf::Node node;
-    node.name = options.name;
-    node.mesh = 0;
+    node.name = model.meshes[m].name;
+    node.mesh = m;
     node.skin = 0;
     model.nodes.push_back(std::move(node));
   }
   {
     tinygltf::Node node;
-    node.name = options.name + "_skeleton";
-    for (int j = 0; j < h; ++j) node.children.push_back(kFirstJoint + j);
+    node.name = options.name + (options.root_joint ? "_root" : "_skeleton");
+    for (int j = 0; j < h; ++j) node.children.push_back(first_joint + j);
     model.nodes.push_back(std::move(node));
   }
   for (int j = 0; j < h; ++j) {
@@ -349,36 +443,46 @@ void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eige
     node.translation = {centres(j, 0), centres(j, 1), centres(j, 2)};
     model.nodes.push_back(std::move(node));
   }
-  tinygltf::Scene scene;
-  scene.name = options.name;
-  scene.nodes = {kMeshNode, kRootNode};
-  model.scenes.push_back(std::move(scene));
+  tinygltf::Scene gltf_scene;
+  gltf_scene.name = options.name;
+  for (int m = 0; m < num_meshes; ++m) gltf_scene.nodes.push_back(m);
+  gltf_scene.nodes.push_back(root_node);
+  model.scenes.push_back(std::move(gltf_scene));
   model.defaultScene = 0;
 
-  // ---- The skin: inverse bind matrices translate(−c_j), column-major.
+  // ---- The skin: inverse bind matrices translate(−c_j) (the identity for the root joint), column-major.
   {
     std::vector<float> matrices;
-    matrices.reserve(static_cast<std::size_t>(16 * h));
-    for (int j = 0; j < h; ++j) {
+    matrices.reserve(static_cast<std::size_t>(16 * joint_count));
+    auto add_matrix = [&](const Eigen::RowVector3d& offset) {
       std::array<float, 16> m{};
       m[0] = m[5] = m[10] = m[15] = 1;
-      for (int k = 0; k < 3; ++k) m[12 + k] = -static_cast<float>(centres(j, k));  // column 3: the translation
+      for (int k = 0; k < 3; ++k) m[12 + k] = -static_cast<float>(offset(k));  // column 3: the translation
       matrices.insert(matrices.end(), m.begin(), m.end());
-    }
+    };
+    if (options.root_joint) add_matrix(Eigen::RowVector3d::Zero());
+    for (int j = 0; j < h; ++j) add_matrix(centres.row(j));
     const int view = builder.add_view(matrices, 0, "inverse bind matrices");
     tinygltf::Skin skin;
     skin.name = options.name;
-    skin.inverseBindMatrices =
-        builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_MAT4, static_cast<std::size_t>(h));
-    skin.skeleton = kRootNode;
-    for (int j = 0; j < h; ++j) skin.joints.push_back(kFirstJoint + j);
+    skin.inverseBindMatrices = builder.add_accessor(view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_MAT4,
+                                                    static_cast<std::size_t>(joint_count));
+    skin.skeleton = root_node;
+    if (options.root_joint) skin.joints.push_back(root_node);
+    for (int j = 0; j < h; ++j) skin.joints.push_back(first_joint + j);
     model.skins.push_back(std::move(skin));
   }
 
-  // ---- The animation: joint j in pose p is T_{p,j} · translate(c_j) = [R | R c_j + t].
+  // ---- The animation: joint j in pose p is T_{p,j} · translate(c_j) = [R | R c_j + t], keyframe p at the pose's
+  // time (the input's, shifted to start at 0 if it started before) or at p / fps.
   if (num_poses > 0) {
     std::vector<float> times(static_cast<std::size_t>(num_poses));
-    for (int p = 0; p < num_poses; ++p) times[p] = static_cast<float>(p / options.frames_per_second);
+    const double shift = times_given ? std::min(0.0, *std::min_element(scene.times.begin(), scene.times.end())) : 0.0;
+    for (int p = 0; p < num_poses; ++p)
+      times[p] = static_cast<float>(times_given ? scene.times[p] - shift : p / options.frames_per_second);
+    for (int p = 1; p < num_poses; ++p)
+      if (!(times[p] > times[p - 1]))  // rounding to float must keep them increasing
+        throw Error(ErrorCode::InvalidInput, path + ": cannot export as glTF: the poses' times are not increasing");
     const int times_view = builder.add_view(times, 0, "keyframe times");
     const int input = builder.add_accessor(times_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_SCALAR,
                                            times.size(), {times.front()}, {times.back()});
@@ -427,7 +531,7 @@ void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eige
         animation.samplers.push_back(std::move(sampler));
         tinygltf::AnimationChannel channel;
         channel.sampler = static_cast<int>(animation.samplers.size()) - 1;
-        channel.target_node = kFirstJoint + j;
+        channel.target_node = first_joint + j;
         channel.target_path = target_path;
         animation.channels.push_back(std::move(channel));
       }
@@ -435,17 +539,36 @@ void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eige
     model.animations.push_back(std::move(animation));
   }
 
-  // Serialise to memory (the first buffer, having no URI, becomes the GLB's binary chunk), then write the file
-  // ourselves: tinygltf does not report failed writes.
-  std::ostringstream glb(std::ios::out | std::ios::binary);
+  // Serialise to memory, then write the files ourselves (tinygltf does not report failed writes). GLB: the first
+  // buffer, having no URI, becomes the binary chunk. JSON: the buffer goes to <stem>.bin beside it.
+  std::ostringstream stream(std::ios::out | std::ios::binary);
   tinygltf::TinyGLTF writer;
-  if (!writer.WriteGltfSceneToStream(&model, glb, /*prettyPrint=*/false, /*writeBinary=*/true) || !glb)
+  if (!writer.WriteGltfSceneToStream(&model, stream, /*prettyPrint=*/json, /*writeBinary=*/!json) || !stream)
     throw Error(ErrorCode::Io, path + ": cannot serialise the glTF model");
-  detail::write_whole_file(path, glb.str());
+  std::string text = stream.str();
+  if (json) {
+    // The stream embeds the buffer as a data URI: point it at the .bin file instead.
+    const std::string bin(model.buffers[0].data.begin(), model.buffers[0].data.end());
+    const std::string uri = std::filesystem::path(path).stem().string() + ".bin";
+    const std::size_t at = text.find("\"data:application/octet-stream;base64,");
+    if (at == std::string::npos) throw Error(ErrorCode::Io, path + ": cannot serialise the glTF model's buffer");
+    const std::size_t end = text.find('"', at + 1);
+    text.replace(at, end + 1 - at, "\"" + uri + "\"");
+    detail::write_whole_file((std::filesystem::path(path).parent_path() / uri).string(), bin);
+  }
+  detail::write_whole_file(path, text);
+}
+
+void write_gltf(const std::string& path, const Eigen::MatrixXd& rest, const Eigen::MatrixXi& faces,
+                const Eigen::MatrixXd& weights, const Eigen::MatrixXd& transforms, const GltfOptions& options) {
+  Animation scene;
+  scene.rest = rest;
+  scene.faces = faces;
+  write_gltf(path, scene, rest, weights, transforms, options);
 }
 
 void write_gltf(const std::string& path, const Animation& animation, const Rig& rig, const GltfOptions& options) {
-  write_gltf(path, rig.rest_or(animation.rest), animation.faces, rig.weights, rig.transforms, options);
+  write_gltf(path, animation, rig.rest_or(animation.rest), rig.weights, rig.transforms, options);
 }
 
 }  // namespace hyperskin::io

@@ -194,13 +194,23 @@ NpyArray parse_npy(std::string_view bytes, const std::string& path) {
     throw Error(ErrorCode::InvalidInput, path + ": truncated .npy header");
 
   const NpyHeader header = HeaderParser(bytes.substr(header_start, header_length), path).parse();
-  std::size_t item_size = 0;
-  if (header.descr == "<f8")
-    item_size = 8;
-  else if (header.descr == "<f4")
-    item_size = 4;
-  else
-    throw Error(ErrorCode::InvalidInput, path + ": unsupported dtype '" + header.descr + "' (need '<f8' or '<f4')");
+  // Floats, and integers (faces, joint indices): every value becomes a double (exact for integers below 2^53).
+  struct Dtype {
+    std::string_view descr;
+    std::size_t size;
+    bool is_float, is_signed;
+  };
+  static constexpr Dtype kDtypes[] = {{"<f8", 8, true, true},  {"<f4", 4, true, true},  {"<i8", 8, false, true},
+                                      {"<i4", 4, false, true}, {"<i2", 2, false, true}, {"|i1", 1, false, true},
+                                      {"<u8", 8, false, false}, {"<u4", 4, false, false}, {"<u2", 2, false, false},
+                                      {"|u1", 1, false, false}};
+  const Dtype* dtype = nullptr;
+  for (const Dtype& d : kDtypes)
+    if (header.descr == d.descr) dtype = &d;
+  if (!dtype)
+    throw Error(ErrorCode::InvalidInput, path + ": unsupported dtype '" + header.descr +
+                                             "' (need float64, float32 or a little-endian integer type)");
+  const std::size_t item_size = dtype->size;
 
   // Count the values without overflow: never more than the bytes present allow.
   const std::size_t data_start = header_start + header_length;
@@ -227,13 +237,21 @@ NpyArray parse_npy(std::string_view bytes, const std::string& path) {
   array.data.resize(count);
   const char* raw = bytes.data() + data_start;
   for (std::size_t k = 0; k < count; ++k) {
-    if (item_size == 8) {
-      std::memcpy(&array.data[k], raw + 8 * k, 8);
-    } else {
-      float value;
-      std::memcpy(&value, raw + 4 * k, 4);
-      array.data[k] = value;
+    const char* at = raw + item_size * k;
+    if (dtype->is_float) {
+      if (item_size == 8) {
+        std::memcpy(&array.data[k], at, 8);
+      } else {
+        float value;
+        std::memcpy(&value, at, 4);
+        array.data[k] = value;
+      }
+      continue;
     }
+    std::uint64_t bits = 0;
+    for (std::size_t b = item_size; b-- > 0;) bits = (bits << 8) | static_cast<unsigned char>(at[b]);
+    if (dtype->is_signed && item_size < 8 && (bits >> (8 * item_size - 1)) & 1) bits |= ~0ull << (8 * item_size);
+    array.data[k] = dtype->is_signed ? static_cast<double>(static_cast<std::int64_t>(bits)) : static_cast<double>(bits);
   }
 
   if (header.fortran_order && header.shape.size() > 1) {

@@ -56,16 +56,17 @@ struct ForwardReference {
   long long index;
 };
 
-/// Turns a 1-based (or negative, relative) OBJ index into a 0-based one. Positive indices past the vertices read so
-/// far are recorded in forward_refs and checked once the final vertex count is known.
-int resolve_index(const std::string& path, long line, std::string_view token, int num_vertices_so_far,
-                  std::vector<ForwardReference>& forward_refs) {
-  const std::string_view vertex_part = strip_plus(token.substr(0, token.find('/')));
+/// Turns a 1-based (or negative, relative) OBJ face index (`part`, the vertex part of the face token `token`) into a
+/// 0-based one. Positive indices past the vertices read so far are recorded in forward_refs and checked once the final
+/// vertex count is known.
+int resolve_index(const std::string& path, long line, std::string_view token, std::string_view part,
+                  int num_vertices_so_far, std::vector<ForwardReference>& forward_refs) {
+  part = strip_plus(part);
   long long index = 0;
-  const auto [end, ec] = std::from_chars(vertex_part.data(), vertex_part.data() + vertex_part.size(), index);
+  const auto [end, ec] = std::from_chars(part.data(), part.data() + part.size(), index);
   if (ec == std::errc::result_out_of_range || (ec == std::errc() && (index > INT_MAX || index < -INT_MAX)))
     parse_error(path, line, "face index " + quoted(token) + " out of range");
-  if (ec != std::errc() || end != vertex_part.data() + vertex_part.size() || vertex_part.empty())
+  if (ec != std::errc() || end != part.data() + part.size() || part.empty())
     parse_error(path, line, "malformed face index " + quoted(token) + " in 'f' line");
   if (index == 0) parse_error(path, line, "face index 0 (OBJ indices start at 1)");
   if (index < 0) {
@@ -111,11 +112,14 @@ ObjMesh parse_obj(std::string_view text, const std::string& path) {
   // A UTF-8 byte order mark (some Windows editors write one) would otherwise hide the first line's keyword.
   if (text.starts_with("\xEF\xBB\xBF")) text.remove_prefix(3);
 
-  std::vector<double> coords;  // x y z per vertex
-  std::vector<int> corners;    // 3 per triangle, 0-based
-  std::vector<int> polygon;    // the current face's vertices, reused
-  std::vector<ForwardReference> forward_refs;
-  int num_vertices = 0;
+  std::vector<double> coords;    // x y z per vertex
+  std::vector<double> uvs;       // u v per texture coordinate
+  std::vector<int> corners;      // 3 per triangle, 0-based
+  std::vector<int> uv_corners;   // the same corners' texture coordinates, while every corner has one
+  std::vector<int> polygon, polygon_uv;  // the current face's vertices and texture coordinates, reused
+  std::vector<ForwardReference> forward_refs, forward_uv_refs;
+  int num_vertices = 0, num_uvs = 0;
+  bool every_corner_has_uv = true;
   // Every line holds at most one vertex or (usually) one triangle: reserving for that avoids regrowing the buffers.
   const std::size_t num_lines = static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1;
   coords.reserve(3 * num_lines);
@@ -143,10 +147,41 @@ ObjMesh parse_obj(std::string_view text, const std::string& path) {
         coords.push_back(value);
       }
       ++num_vertices;
+    } else if (keyword == "vt") {
+      if (num_uvs == INT_MAX) parse_error(path, line_no, "too many texture coordinates");
+      // u and v (a missing v is 0); a 3rd number (w) is ignored.
+      for (int axis = 0; axis < 2; ++axis) {
+        const std::string_view token = next_token(line);
+        double value = 0.0;
+        if (token.empty() && axis == 0) parse_error(path, line_no, "'vt' line without coordinates");
+        if (!token.empty() && (parse_double(token, value) != std::errc() || !std::isfinite(value)))
+          parse_error(path, line_no, "malformed number " + quoted(token) + " in 'vt' line");
+        uvs.push_back(value);
+      }
+      ++num_uvs;
     } else if (keyword == "f") {
       polygon.clear();
-      for (std::string_view token = next_token(line); !token.empty(); token = next_token(line))
-        polygon.push_back(resolve_index(path, line_no, token, num_vertices, forward_refs));
+      polygon_uv.clear();
+      for (std::string_view token = next_token(line); !token.empty(); token = next_token(line)) {
+        const std::size_t slash = token.find('/');
+        polygon.push_back(
+            resolve_index(path, line_no, token, token.substr(0, slash), num_vertices, forward_refs));
+        // a/b or a/b/c: b is the texture coordinate (empty in a//c).
+        const std::string_view uv = slash == std::string_view::npos ? std::string_view()
+                                                                     : token.substr(slash + 1, token.find('/', slash + 1) - slash - 1);
+        // Texture indices are optional data: one that is malformed or points nowhere drops the texture coordinates
+        // (some exporters write `f a/b` without `vt` lines), it does not reject the mesh.
+        long long t = 0;
+        const std::string_view digits = strip_plus(uv);
+        const auto [t_end, t_ec] = std::from_chars(digits.data(), digits.data() + digits.size(), t);
+        if (uv.empty() || t_ec != std::errc() || t_end != digits.data() + digits.size() || t == 0 ||
+            t > INT_MAX || t < -static_cast<long long>(num_uvs)) {
+          every_corner_has_uv = false;
+        } else {
+          polygon_uv.push_back(t < 0 ? static_cast<int>(num_uvs + t) : static_cast<int>(t - 1));
+          if (t > num_uvs) forward_uv_refs.push_back({line_no, t});
+        }
+      }
       if (polygon.size() < 3)
         parse_error(path, line_no, "face with " + std::to_string(polygon.size()) + " vertices (need at least 3)");
       // Fan triangulation: (0, k, k+1).
@@ -154,9 +189,10 @@ ObjMesh parse_obj(std::string_view text, const std::string& path) {
         corners.push_back(polygon[0]);
         corners.push_back(polygon[k]);
         corners.push_back(polygon[k + 1]);
+        if (every_corner_has_uv) uv_corners.insert(uv_corners.end(), {polygon_uv[0], polygon_uv[k], polygon_uv[k + 1]});
       }
     }
-    // Everything else (vt, vn, o, g, s, usemtl, mtllib, l, p, ...) carries nothing we use.
+    // Everything else (vn, o, g, s, usemtl, mtllib, l, p, ...) carries nothing we use.
   }
 
   if (num_vertices == 0) {
@@ -175,14 +211,24 @@ ObjMesh parse_obj(std::string_view text, const std::string& path) {
                   "face index " + std::to_string(ref.index) + " out of range (the file has " +
                       std::to_string(num_vertices) + " vertices)");
   }
+  for (const ForwardReference& ref : forward_uv_refs)
+    if (ref.index > num_uvs) every_corner_has_uv = false;
 
   ObjMesh mesh;
   mesh.vertices = Eigen::Map<const RowMajorX3d>(coords.data(), num_vertices, 3);
   mesh.faces = Eigen::Map<const RowMajorX3i>(corners.data(), static_cast<Eigen::Index>(corners.size() / 3), 3);
+  // Texture coordinates only when every face corner has one (a partial set could not be exported).
+  if (every_corner_has_uv && num_uvs > 0 && !corners.empty()) {
+    using RowMajorX2d = Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor>;
+    mesh.texcoords = Eigen::Map<const RowMajorX2d>(uvs.data(), num_uvs, 2);
+    mesh.face_texcoords =
+        Eigen::Map<const RowMajorX3i>(uv_corners.data(), static_cast<Eigen::Index>(uv_corners.size() / 3), 3);
+  }
   return mesh;
 }
 
-void write_obj(const std::string& path, const Eigen::MatrixXd& vertices, const Eigen::MatrixXi& faces) {
+void write_obj(const std::string& path, const Eigen::MatrixXd& vertices, const Eigen::MatrixXi& faces,
+               const Eigen::MatrixXd& texcoords, const Eigen::MatrixXi& face_texcoords) {
   if (vertices.cols() != 3)
     throw Error(ErrorCode::InvalidArgument,
                 path + ": vertices must be n by 3, got " + std::to_string(vertices.cols()) + " columns");
@@ -193,6 +239,10 @@ void write_obj(const std::string& path, const Eigen::MatrixXd& vertices, const E
   if (faces.size() > 0 && (faces.minCoeff() < 0 || faces.maxCoeff() >= vertices.rows()))
     throw Error(ErrorCode::InvalidArgument,
                 path + ": face index out of range (" + std::to_string(vertices.rows()) + " vertices)");
+  const bool uv = texcoords.rows() > 0 && face_texcoords.rows() == faces.rows() && faces.rows() > 0;
+  if (uv && (texcoords.cols() != 2 || face_texcoords.cols() != 3 || face_texcoords.minCoeff() < 0 ||
+             face_texcoords.maxCoeff() >= texcoords.rows() || !texcoords.allFinite()))
+    throw Error(ErrorCode::InvalidArgument, path + ": texture coordinates that do not match the faces");
 
   std::string out;
   out.reserve(static_cast<std::size_t>(vertices.rows() * 48 + faces.rows() * 24));
@@ -204,11 +254,22 @@ void write_obj(const std::string& path, const Eigen::MatrixXd& vertices, const E
     }
     out += '\n';
   }
+  for (Eigen::Index t = 0; uv && t < texcoords.rows(); ++t) {
+    out += "vt ";
+    append_g9(out, texcoords(t, 0));
+    out += ' ';
+    append_g9(out, texcoords(t, 1));
+    out += '\n';
+  }
   for (Eigen::Index f = 0; f < faces.rows(); ++f) {
     out += 'f';
     for (int corner = 0; corner < 3; ++corner) {
       out += ' ';
       append_int(out, static_cast<long long>(faces(f, corner)) + 1);
+      if (uv) {
+        out += '/';
+        append_int(out, static_cast<long long>(face_texcoords(f, corner)) + 1);
+      }
     }
     out += '\n';
   }
@@ -250,8 +311,14 @@ std::vector<std::string> list_obj_files(const std::string& dir) {
   if (ec) throw Error(ErrorCode::Io, dir + ": cannot list directory (" + ec.message() + ")");
   for (; it != fs::directory_iterator(); it.increment(ec)) {
     if (ec) break;
+    if (!iequals(it->path().extension().string(), ".obj")) continue;
+    // A .obj entry that is not a regular file (a directory, a broken link, a device) would silently drop a pose.
     std::error_code type_ec;
-    if (it->is_regular_file(type_ec) && iequals(it->path().extension().string(), ".obj")) found.push_back(it->path());
+    if (!it->is_regular_file(type_ec))
+      throw Error(ErrorCode::InvalidInput, it->path().string() + ": not a regular file (" +
+                                               (it->is_directory(type_ec) ? "a directory" : "a broken link or special file") +
+                                               " named like a pose)");
+    found.push_back(it->path());
   }
   if (ec) throw Error(ErrorCode::Io, dir + ": cannot list directory (" + ec.message() + ")");
   if (found.empty()) throw Error(ErrorCode::InvalidInput, dir + ": no .obj files");
@@ -265,7 +332,7 @@ std::vector<std::string> list_obj_files(const std::string& dir) {
   return paths;
 }
 
-Animation read_animation(const std::string& rest_path, const std::vector<std::string>& pose_args,
+Animation read_obj_animation(const std::string& rest_path, const std::vector<std::string>& pose_args,
                          std::vector<std::string>* warnings) {
   std::vector<std::string> pose_files;
   for (const std::string& arg : pose_args) {
@@ -296,6 +363,8 @@ Animation read_animation(const std::string& rest_path, const std::vector<std::st
   Animation animation;
   animation.rest = std::move(rest.vertices);
   animation.faces = std::move(rest.faces);
+  animation.texcoords = std::move(rest.texcoords);
+  animation.face_texcoords = std::move(rest.face_texcoords);
   animation.poses.resize(3 * num_poses, num_vertices);
 
   // Exceptions must not leave an OpenMP region: each pose keeps its own, and the first by pose index is rethrown so

@@ -55,6 +55,17 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
     inputs["first_pose"] = animation.pose_names.front();
     inputs["last_pose"] = animation.pose_names.back();
   }
+  if (animation.frames_per_second > 0) inputs["frames_per_second"] = animation.frames_per_second;
+  if (!animation.times.empty()) inputs["times"] = animation.times;
+  if (!animation.mesh_names.empty()) {
+    json meshes = json::array();
+    for (size_t k = 0; k < animation.mesh_names.size() && k + 1 < animation.mesh_offsets.size(); ++k)
+      meshes.push_back({{"name", animation.mesh_names[k]},
+                        {"first_vertex", animation.mesh_offsets[k]},
+                        {"vertices", animation.mesh_offsets[k + 1] - animation.mesh_offsets[k]}});
+    inputs["meshes"] = meshes;
+  }
+  if (animation.texcoords.rows() > 0) inputs["texture_coordinates"] = animation.texcoords.rows();
   json parameters = parameters_object(options);
   if (!run.preset.empty()) parameters["preset"] = run.preset;
   if (run.time_limit > 0) parameters["time_limit"] = run.time_limit;
@@ -90,6 +101,15 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
       {"metrics", metrics_object(result.metrics, rig, n, P)}};
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
   if (!run.outputs.empty()) report["outputs"] = run.outputs;
+  if (!run.gltf.empty()) {
+    json gltf = {{"file", run.gltf},
+                 {"min_weight", run.gltf_min_weight},
+                 {"pruned_weights", run.gltf_pruned_weights},
+                 {"root_joint", run.gltf_root_joint},
+                 {"metrics", metrics_object(run.gltf_metrics, rig, n, P)}};
+    if (run.frames_per_second > 0) gltf["frames_per_second"] = run.frames_per_second;
+    report["gltf"] = gltf;
+  }
   return report.dump(2) + "\n";
 }
 

@@ -101,30 +101,53 @@ void StagedDirectory::remove_created_parents() const {
 }
 
 StagedFile::StagedFile(const std::string& label, const std::string& target, bool force,
-                       const std::vector<std::string>& inputs)
-    : target_(target) {
+                       const std::vector<std::string>& inputs, const std::vector<std::string>& companions)
+    : target_(target), companions_(companions) {
   const std::string name = named(label, target);
   std::error_code ec;
   if (fs::is_directory(target_, ec)) throw Error(ErrorCode::Io, name + ": is a directory");
-  if (fs::exists(target_, ec) && !force) throw Error(ErrorCode::Io, name + ": exists (use --force to replace it)");
-  for (const auto& in : inputs)
-    if (fs::equivalent(target_, in, ec)) throw Error(ErrorCode::InvalidArgument, name + ": would overwrite the input " + in);
   const fs::path parent = fs::absolute(target_).parent_path();
+  std::vector<fs::path> all = {target_};
+  for (const std::string& c : companions) all.push_back(parent / c);
+  for (const fs::path& f : all) {
+    if (fs::exists(f, ec) && !force)
+      throw Error(ErrorCode::Io, name + ": " + (f == target_ ? "exists" : f.string() + " exists") +
+                                     " (use --force to replace it)");
+    for (const auto& in : inputs)
+      if (fs::equivalent(f, in, ec)) throw Error(ErrorCode::InvalidArgument, name + ": would overwrite the input " + in);
+  }
   if (!fs::is_directory(parent, ec))
     throw Error(ErrorCode::Io, name + ": the directory " + parent.string() + " does not exist");
   staging_ = staging_path(parent, target_);
+  fs::remove_all(staging_, ec);
+  if (!fs::create_directory(staging_, ec))
+    throw Error(ErrorCode::Io, name + ": cannot create a file in " + parent.string() + " (" + ec.message() + ")");
 }
 
 StagedFile::~StagedFile() {
   std::error_code ec;
-  if (!committed_) fs::remove(staging_, ec);
+  fs::remove_all(staging_, ec);
+}
+
+std::string StagedFile::as_target(std::string message) const {
+  const std::string staged = staging_.string(), target = fs::absolute(target_).parent_path().string();
+  for (size_t at = message.find(staged); at != std::string::npos; at = message.find(staged, at + target.size()))
+    message.replace(at, staged.size(), target);
+  return message;
 }
 
 void StagedFile::commit() {
   std::error_code ec;
-  fs::rename(staging_, target_, ec);
+  const fs::path parent = fs::absolute(target_).parent_path();
+  for (const std::string& c : companions_) {
+    if (!fs::exists(staging_ / c, ec)) continue;
+    fs::rename(staging_ / c, parent / c, ec);
+    if (ec) throw Error(ErrorCode::Io, (parent / c).string() + ": cannot move the result into place (" + ec.message() + ")");
+  }
+  fs::rename(staging_ / target_.filename(), target_, ec);
   if (ec) throw Error(ErrorCode::Io, target_.string() + ": cannot move the result into place (" + ec.message() + ")");
   committed_ = true;
+  fs::remove_all(staging_, ec);
 }
 
 }  // namespace hyperskin::io

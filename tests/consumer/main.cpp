@@ -17,7 +17,7 @@ int main(int argc, char** argv) {
     // The animation: OBJ files, or else the built-in synthetic tube bent by 4 bones.
     hyperskin::Animation animation;
     if (argc == 4) {
-      animation = hyperskin::io::read_animation(argv[2], {argv[3]});
+      animation = hyperskin::io::read_obj_animation(argv[2], {argv[3]});
     } else {
       hyperskin::SyntheticOptions tube;
       tube.handles = 4;

@@ -1,6 +1,6 @@
 #pragma once
 /// @file npy.h
-/// NumPy .npy arrays (format version 1.0): float64, little-endian, C order.
+/// NumPy .npy arrays (format versions 1.0 to 3.0): read as double, written as float64 little-endian C order.
 
 #include <cstdint>
 #include <string>
@@ -19,7 +19,8 @@ struct NpyArray {
 /// @throws Error(Io) if the file cannot be written.
 void write_npy(const std::string& path, const std::vector<std::int64_t>& shape, const double* data);
 
-/// Reads a .npy file holding float64 or float32 ('<f8', '<f4'), C or Fortran order (Fortran is transposed to C).
+/// Reads a .npy file holding float64 or float32 ('<f8', '<f4') or little-endian integers ('<i8', '<i4', '<i2', '|i1',
+/// '<u8', '<u4', '<u2', '|u1'; converted to double), C or Fortran order (Fortran is transposed to C).
 /// @throws Error(Io) if unreadable; Error(InvalidInput) naming the file for a bad magic string, header, dtype or a
 ///         file shorter than its header says.
 NpyArray read_npy(const std::string& path);

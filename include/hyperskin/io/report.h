@@ -21,6 +21,14 @@ struct RunInfo {
   double seconds_read = 0, seconds_write = 0, seconds_total = 0;
   double time_limit = 0;             ///< seconds, 0 = none
   std::vector<std::string> outputs;  ///< the files written besides the rig directory's own
+  /// The glTF export, if any: its file, the weight threshold it was pruned at, how many weights that dropped, and
+  /// the metrics of the rig as exported (after pruning).
+  std::string gltf;
+  double gltf_min_weight = 0;
+  int gltf_pruned_weights = 0;
+  bool gltf_root_joint = true;
+  Metrics gltf_metrics;
+  double frames_per_second = 0;  ///< the glTF animation's frame rate (0: it uses the input's times)
 };
 
 /// The metrics of a rig against an animation as a JSON object (E_RMS, KG error, distances over the diagonal, the

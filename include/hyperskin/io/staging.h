@@ -46,24 +46,30 @@ class StagedDirectory {
   bool committed_ = false;
 };
 
-/// A single output file (for example a .glb).
+/// An output file (for example a .glb), with the files written beside it under their own names (a .gltf's .bin).
+/// They are written into a hidden staging directory beside the target, under their final names.
 class StagedFile {
  public:
-  /// @param[in] label  how messages name the file, e.g. "--gltf"
-  /// @throws Error(Io) if the target is a directory, exists (without force) or its directory does not exist;
-  ///         Error(InvalidArgument) if it is one of the inputs.
-  StagedFile(const std::string& label, const std::string& target, bool force, const std::vector<std::string>& inputs);
+  /// @param[in] label       how messages name the file, e.g. "--gltf"
+  /// @param[in] companions  names of the other files written beside it (in its directory), e.g. "rig.bin"
+  /// @throws Error(Io) if the target is a directory, it or a companion exists (without force) or their directory does
+  ///         not exist; Error(InvalidArgument) if it or a companion is one of the inputs.
+  StagedFile(const std::string& label, const std::string& target, bool force, const std::vector<std::string>& inputs,
+             const std::vector<std::string>& companions = {});
   ~StagedFile();
   StagedFile(const StagedFile&) = delete;
   StagedFile& operator=(const StagedFile&) = delete;
 
-  /// Where to write the file.
-  std::string path() const { return staging_.string(); }
-  /// Moves the file into place. @throws Error(Io) if it cannot.
+  /// Where to write the file (its companions go beside it, in the same directory, under their names).
+  std::string path() const { return (staging_ / target_.filename()).string(); }
+  /// A message about a staged file, with the target's directory instead.
+  std::string as_target(std::string message) const;
+  /// Moves the file and its companions into place. @throws Error(Io) if it cannot.
   void commit();
 
  private:
   std::filesystem::path target_, staging_;
+  std::vector<std::string> companions_;
   bool committed_ = false;
 };
 

@@ -29,6 +29,14 @@ std::string read_whole_file(const std::string& path) {
   return data;
 }
 
+void check_readable(const std::string& path) {
+  FilePtr file(std::fopen(path.c_str(), "rb"));
+  if (!file) throw Error(ErrorCode::Io, path + ": cannot open for reading (" + errno_text(errno) + ")");
+  char byte;
+  if (std::fread(&byte, 1, 1, file.get()) == 0 && std::ferror(file.get()))
+    throw Error(ErrorCode::Io, path + ": read error (" + errno_text(errno) + ")");
+}
+
 void write_whole_file(const std::string& path, const std::string& content) {
   FilePtr file(std::fopen(path.c_str(), "wb"));
   if (!file) throw Error(ErrorCode::Io, path + ": cannot open for writing (" + errno_text(errno) + ")");

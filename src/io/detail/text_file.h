@@ -27,6 +27,10 @@ std::string errno_text(int err);
 /// Throws Error(ErrorCode::Io) naming the path.
 std::string read_whole_file(const std::string& path);
 
+/// Throws Error(ErrorCode::Io) naming the path, as read_whole_file would, if the file cannot be opened for reading
+/// (or is a directory).
+void check_readable(const std::string& path);
+
 /// Replaces the file's contents with content. Throws Error(ErrorCode::Io) naming the path if it cannot be opened,
 /// written or closed (fclose flushes, so a full disk may only show up there).
 void write_whole_file(const std::string& path, const std::string& content);
