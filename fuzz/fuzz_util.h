@@ -37,4 +37,23 @@ void expect_only_hyperskin_errors(Body&& body) {
   }
 }
 
+/// What a reader promises of the Animation it returns: N by 3 finite rest positions, 3P by N finite poses (P ≥ 1),
+/// faces inside [0, N), one name (and, if any, one time) per pose, mesh ranges that cover the vertices.
+inline void check_animation(const hyperskin::Animation& a) {
+  const Eigen::Index n = a.rest.rows();
+  require(n > 0 && a.rest.cols() == 3 && a.rest.allFinite(), "bad rest positions");
+  require(a.poses.cols() == n && a.poses.rows() >= 3 && a.poses.rows() % 3 == 0 && a.poses.allFinite(), "bad poses");
+  require(a.faces.size() == 0 || (a.faces.cols() == 3 && a.faces.minCoeff() >= 0 && a.faces.maxCoeff() < n),
+          "face index out of range");
+  require(static_cast<int>(a.pose_names.size()) == a.num_poses(), "not one name per pose");
+  require(a.times.empty() || static_cast<int>(a.times.size()) == a.num_poses(), "not one time per pose");
+  require(a.face_texcoords.size() == 0 ||
+              (a.face_texcoords.rows() == a.faces.rows() && a.face_texcoords.minCoeff() >= 0 &&
+               a.face_texcoords.maxCoeff() < a.texcoords.rows()),
+          "texture index out of range");
+  require(a.mesh_names.empty() || (a.mesh_offsets.size() == a.mesh_names.size() + 1 && a.mesh_offsets.front() == 0 &&
+                                   a.mesh_offsets.back() == n),
+          "mesh ranges do not cover the vertices");
+}
+
 }  // namespace hyperskin::fuzz

@@ -22,7 +22,9 @@ fi
 seconds="${1:-12}"
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_fit)
+# fuzz_assimp_scene is not in the default list: it finds memory exhaustion and leaks inside Assimp 5.2 itself on
+# malformed files within a minute (README, Fuzzing), which would fail every bounded run. Run it by name.
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_point_cache fuzz_gltf_scene fuzz_fit)
 
 build=build-fuzz
 cxx="${HYPERSKIN_FUZZ_CXX:-clang++-14}"
@@ -36,6 +38,8 @@ cmake --build "$build" -j"$(nproc)" >> "$build/build.log" 2>&1 || { tail -50 "$b
 echo "built $build (clang, ASan + UBSan, libFuzzer)"
 
 export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:strict_string_checks=1}"
+# Leaks inside third-party libraries that we cannot fix (fuzz/lsan.supp says which, and why).
+export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$PWD/fuzz/lsan.supp:print_suppressions=0}"
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
 
 if [ "$run_tests" = 1 ]; then

@@ -2,7 +2,10 @@
 # Installs the Debian packages hyperskin needs to build and test. Installs only what is missing.
 set -euo pipefail
 packages=(cmake g++ make pkg-config libeigen3-dev libcli11-dev nlohmann-json3-dev libgtest-dev coinor-libclp-dev
-  libtinygltf-dev)
+  libtinygltf-dev libassimp-dev)
+# The tests: Blender makes scene files with its own exporters and plays back our glTF exports; script(1) (bsdutils)
+# gives the CLI a terminal.
+packages+=(blender bsdutils)
 # scripts/fuzz.sh: clang with its libFuzzer/sanitizer runtimes and its OpenMP runtime.
 packages+=(clang-14 libclang-rt-14-dev libomp-14-dev)
 missing=()

@@ -13,10 +13,22 @@ function(hyperskin_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test fit_test simplex_test closest_flat_test
-    vertex_transforms_test metrics_test refine_test cli_test cli_input_test)
+foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test scene_test fit_test simplex_test
+    closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test)
   hyperskin_test(${t})
 endforeach()
+
+# Debian's Blender makes the scene tests' input files with its own exporters, and plays back our glTF exports; the
+# tests that need it skip themselves when it is missing (scripts/install-deps.sh installs it).
+find_program(HYPERSKIN_BLENDER blender)
+if(NOT HYPERSKIN_BLENDER)
+  set(HYPERSKIN_BLENDER "")
+endif()
+foreach(t scene_test cli_test)
+  target_compile_definitions(${t} PRIVATE HYPERSKIN_BLENDER="${HYPERSKIN_BLENDER}"
+    HYPERSKIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endforeach()
+target_link_libraries(scene_test PRIVATE TinyGLTF::TinyGLTF)
 
 # Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers.
 target_include_directories(closest_flat_test PRIVATE ${PROJECT_SOURCE_DIR}/src)

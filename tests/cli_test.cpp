@@ -3,6 +3,9 @@
 #include <hyperskin/fit.h>
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
+#include <hyperskin/io/animation.h>
+#include <hyperskin/io/rig.h>
+#include <hyperskin/skinning.h>
 #include <hyperskin/version.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -36,7 +39,10 @@ class Cli : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
 
+ public:
   RunResult run(const std::string& args) { return hyperskin::test::run_cli(args, dir_ / "stderr.txt"); }
+
+ protected:
 
   std::string fit_args(const fs::path& out) {
     return "fit -q --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " " + q(dir_ / "anim/poses");
@@ -392,4 +398,62 @@ TEST_F(Cli, EvalScoresAKnownRigStoredAsDmat) {
   ASSERT_NE(at, std::string::npos) << json;
   // The shared data's README: the truth reproduces the poses to E_RMS 0.0002 (the rounding of the OBJ files).
   EXPECT_LT(std::stod(json.substr(at + 9)), 1e-3) << json;
+}
+
+#ifndef HYPERSKIN_BLENDER
+#define HYPERSKIN_BLENDER ""
+#endif
+
+/// Fits a rigid rig with a glTF export (weights pruned below 0.001, the default), plays the glTF back in Blender (its
+/// own glTF importer, tests/blender/play_gltf.py) and returns the largest distance, over the diagonal, between what
+/// Blender shows and hyperskin's reconstruction of the rig as exported. Checks the joints (the handles and the root)
+/// and the frames.
+double blender_playback_error(Cli& t, const fs::path& rest, const fs::path& poses, const fs::path& dir, int handles,
+                              int K) {
+  const fs::path out = dir / "rig", glb = dir / "rig.glb", played = dir / "played";
+  const RunResult r = t.run("fit -q --rest " + q(rest) + " " + q(poses) + " -H " + std::to_string(handles) +
+                            " --rigid -K " + std::to_string(K) + " --gltf " + q(glb) + " -o " + q(out));
+  EXPECT_EQ(r.code, 0) << r.err;
+  const std::string command = std::string(HYPERSKIN_BLENDER) +
+                              " -b --factory-startup --python-exit-code 1 --python " HYPERSKIN_SOURCE_DIR
+                              "/tests/blender/play_gltf.py -- " + q(glb) + " " + q(played) + " > " +
+                              q(dir / "blender.log") + " 2>&1";
+  if (std::system(command.c_str()) != 0) {
+    ADD_FAILURE() << hyperskin::test::read_text(dir / "blender.log");
+    return INFINITY;
+  }
+  hyperskin::io::AnimationSource source;
+  source.rest = rest.string();
+  const hyperskin::Animation a = hyperskin::io::read_animation({poses.string()}, source);
+  hyperskin::Rig rig = hyperskin::io::read_rig(out.string());
+  rig.weights = hyperskin::prune_weights(rig.weights, 1e-3);
+  const Eigen::MatrixXd expected = hyperskin::skin(a.rest, rig);  // 3P by N
+  EXPECT_EQ(hyperskin::test::read_text(fs::path(played.string() + ".txt")),
+            "bones " + std::to_string(handles + 1) + " frames " + std::to_string(a.num_poses()) + " vertices " +
+                std::to_string(a.num_vertices()) + "\n");
+  const hyperskin::io::NpyArray shown = hyperskin::io::read_npy(played.string() + ".npy");
+  if (shown.shape != std::vector<std::int64_t>{a.num_poses(), a.num_vertices(), 3}) {
+    ADD_FAILURE() << "Blender showed another number of frames or vertices";
+    return INFINITY;
+  }
+  double worst = 0;
+  for (int p = 0; p < a.num_poses(); ++p)
+    for (int i = 0; i < a.num_vertices(); ++i) {
+      const Eigen::Vector3d b(&shown.data[(static_cast<size_t>(p) * a.num_vertices() + i) * 3]);
+      worst = std::max(worst, (b - expected.block<3, 1>(3 * p, i)).norm());
+    }
+  return worst / hyperskin::bounding_box_diagonal(a.rest);
+}
+
+TEST_F(Cli, BlenderPlaysTheExportedGltfAsHyperskinReconstructsIt) {
+  if (std::string(HYPERSKIN_BLENDER).empty()) GTEST_SKIP() << "Blender is not installed (scripts/install-deps.sh)";
+  EXPECT_LT(blender_playback_error(*this, dir_ / "anim/rest.obj", dir_ / "anim/poses", dir_, 3, 2), 1e-5);
+}
+
+TEST_F(Cli, BlenderPlaysTheHorseGallopGltf) {
+  // The engine rig of the shared data's horse-gallop (30 bones, 4 influences, 48 frames).
+  if (std::string(HYPERSKIN_BLENDER).empty()) GTEST_SKIP() << "Blender is not installed (scripts/install-deps.sh)";
+  const fs::path data = fs::path(HYPERSKIN_DATA_DIR) / "horse-gallop";
+  if (!fs::exists(data / "rest.obj")) GTEST_SKIP() << data << " not found";
+  EXPECT_LT(blender_playback_error(*this, data / "rest.obj", data / "poses", dir_, 30, 4), 1e-5);
 }

@@ -131,7 +131,8 @@ Animation read_animation(const std::vector<std::string>& inputs, const Animation
         throw Error(ErrorCode::InvalidInput, inputs[k] + ": a scene file, point cache or .npy must be the only input "
                                                          "(several inputs are OBJ files or folders)");
   const SceneOptions& scene = source.scene;
-  if (kind != Kind::scene && (!scene.take.empty() || !scene.frames.empty() || !scene.meshes.empty()))
+  const bool scene_rest = !source.rest.empty() && kind_of(source.rest) == Kind::scene;
+  if (kind != Kind::scene && (!scene.take.empty() || !scene.frames.empty() || (!scene.meshes.empty() && !scene_rest)))
     throw Error::about_options(std::string(!scene.take.empty() ? "{take}" : !scene.frames.empty() ? "{frames}" : "{mesh}") +
                                " applies to scene files (FBX, glTF, Collada, ...), not to " + inputs.front());
   if (!source.faces.empty() && kind != Kind::npy)

@@ -36,6 +36,13 @@ FrameSelection select_frames(std::vector<double> keys, const SceneOptions& optio
     for (size_t k = 1; k < unique.size() && even; ++k)
       even = std::abs(unique[k] - unique[k - 1] - step) <= 1e-4 * step;
     if (even) own_rate = 1.0 / step;
+    // Keyframe times are stored as floats: snap a rate within 1e-5 of a whole one (24, 30, 60) or of an NTSC one
+    // (24000/1001, 30000/1001) to it.
+    for (const double nice : {std::round(own_rate), std::round(own_rate * 1.001) / 1.001})
+      if (nice > 0 && std::abs(own_rate - nice) <= 1e-5 * nice) {
+        own_rate = nice;
+        break;
+      }
   }
   if (!(options.frames_per_second >= 0) || !std::isfinite(options.frames_per_second))
     throw Error::about_options("{fps} must be a positive number (got " + std::to_string(options.frames_per_second) +
