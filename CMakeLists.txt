@@ -5,6 +5,7 @@ project(hyperskin VERSION 0.2.0 LANGUAGES CXX)
 option(HYPERSKIN_BUILD_APP "Build the hyperskin command-line tool" ON)
 option(HYPERSKIN_BUILD_TESTS "Build the GoogleTest suite" ${PROJECT_IS_TOP_LEVEL})
 option(HYPERSKIN_BUILD_BENCH "Build the benchmark program (build/bench/hyperskin_bench)" ${PROJECT_IS_TOP_LEVEL})
+option(HYPERSKIN_BUILD_PYTHON "Build the Python module (needs pybind11-dev, python3-dev)" ON)
 option(HYPERSKIN_NATIVE "Optimise hyperskin's own code for the building machine's CPU (-march=native); see README" OFF)
 option(HYPERSKIN_SANITIZE "Build everything (library, CLI, tests) with AddressSanitizer and UBSan" OFF)
 option(HYPERSKIN_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; implies HYPERSKIN_SANITIZE)" OFF)
@@ -137,6 +138,17 @@ if(HYPERSKIN_BUILD_APP)
   hyperskin_cpu_flags(hyperskin)
   # The binary lives at build/hyperskin.
   set_target_properties(hyperskin PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+endif()
+
+# ---- The Python module (python/): for Debian's own Python, not another python3 that PATH may find first.
+if(HYPERSKIN_BUILD_TESTS)
+  enable_testing()  # before python/, whose pytest is a test too
+endif()
+if(HYPERSKIN_BUILD_PYTHON)
+  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python_EXECUTABLE /usr/bin/python3)
+  endif()
+  add_subdirectory(python)
 endif()
 
 # ---- Installation: headers, libraries, the CLI and a CMake package (find_package(hyperskin CONFIG)).

@@ -447,7 +447,9 @@ double blender_playback_error(Cli& t, const fs::path& rest, const fs::path& pose
 
 TEST_F(Cli, BlenderPlaysTheExportedGltfAsHyperskinReconstructsIt) {
   if (std::string(HYPERSKIN_BLENDER).empty()) GTEST_SKIP() << "Blender is not installed (scripts/install-deps.sh)";
-  EXPECT_LT(blender_playback_error(*this, dir_ / "anim/rest.obj", dir_ / "anim/poses", dir_, 3, 2), 1e-5);
+  const double error = blender_playback_error(*this, dir_ / "anim/rest.obj", dir_ / "anim/poses", dir_, 3, 2);
+  std::printf("Blender plays the tube's glTF to %.3g of the diagonal\n", error);
+  EXPECT_LT(error, 1e-5);
 }
 
 TEST_F(Cli, BlenderPlaysTheHorseGallopGltf) {
@@ -455,5 +457,7 @@ TEST_F(Cli, BlenderPlaysTheHorseGallopGltf) {
   if (std::string(HYPERSKIN_BLENDER).empty()) GTEST_SKIP() << "Blender is not installed (scripts/install-deps.sh)";
   const fs::path data = fs::path(HYPERSKIN_DATA_DIR) / "horse-gallop";
   if (!fs::exists(data / "rest.obj")) GTEST_SKIP() << data << " not found";
-  EXPECT_LT(blender_playback_error(*this, data / "rest.obj", data / "poses", dir_, 30, 4), 1e-5);
+  const double error = blender_playback_error(*this, data / "rest.obj", data / "poses", dir_, 30, 4);
+  std::printf("Blender plays horse-gallop's glTF to %.3g of the diagonal\n", error);
+  EXPECT_LT(error, 1e-5);
 }

@@ -9,6 +9,8 @@
 #include <cmath>
 #include <filesystem>
 
+#include "detail/text_file.h"
+
 namespace hyperskin::io {
 namespace {
 
@@ -25,6 +27,7 @@ std::string extension_of(const std::string& path) {
 Kind kind_of(const std::string& path) {
   std::error_code ec;
   if (fs::is_directory(path, ec)) return Kind::obj;
+  detail::check_readable(path);  // a missing file is named as such, whatever its extension
   const std::string ext = extension_of(path);
   if (ext == ".pc2") return Kind::pc2;
   if (ext == ".mdd") return Kind::mdd;
