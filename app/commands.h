@@ -43,6 +43,7 @@ struct EvalArgs {
   InputArgs input;
   std::string rig;  ///< a rig directory, a DMAT rig directory or a skin.txt file (io/rig.h)
   bool json = false;
+  std::string per_vertex;  ///< --per-vertex FILE.npy: each vertex's RMS error (N floats, input units)
 };
 
 struct ConvertArgs {

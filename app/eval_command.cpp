@@ -1,9 +1,12 @@
 // hyperskin eval: a rig (fitted, or a known one) measured against an animation.
 #include <hyperskin/io/animation.h>
+#include <hyperskin/io/npy.h>
+#include <hyperskin/io/staging.h>
 #include <hyperskin/io/report.h>
 #include <hyperskin/io/rig.h>
 #include <hyperskin/metrics.h>
 
+#include <algorithm>
 #include <cstdio>
 
 #include "command_util.h"
@@ -25,6 +28,12 @@ int run_eval(const EvalArgs& args, const CommonArgs& common) {
       throw Error(ErrorCode::InvalidInput, args.rig + ": the rig has " + std::to_string(rig.num_poses()) +
                                                " poses, the animation " + std::to_string(P));
     const Metrics m = compare_to_rig(animation.rest, animation.poses, rig);
+    if (!args.per_vertex.empty()) {
+      io::StagedFile out("--per-vertex", args.per_vertex, /*force=*/true, input_files(args.input));
+      const Eigen::VectorXd distances = m.vertex_rms * m.diagonal;
+      io::write_npy(out.path(), {n}, distances.data());
+      out.commit();
+    }
     if (args.json) {
       std::printf("%s\n", io::metrics_json(m, rig, n, P).c_str());
       return static_cast<int>(kOk);
@@ -35,6 +44,11 @@ int run_eval(const EvalArgs& args, const CommonArgs& common) {
     std::printf("KG error         %.6g %%\n", m.kg_error);
     std::printf("RMS distance     %.6g  (%.6g · diagonal)\n", m.rms_distance * m.diagonal, m.rms_distance);
     std::printf("max distance     %.6g  (%.6g · diagonal)\n", m.max_distance * m.diagonal, m.max_distance);
+    const VertexErrorStats v = vertex_error_stats(m.vertex_rms);
+    std::printf("vertex RMS       median %.6g  90%% %.6g  99%% %.6g  max %.6g (· diagonal)\n", v.median, v.p90, v.p99,
+                v.max);
+    const auto worst = std::max_element(m.pose_e_rms.begin(), m.pose_e_rms.end()) - m.pose_e_rms.begin();
+    std::printf("worst pose       %s (E_RMS %.6g)\n", animation.pose_names[worst].c_str(), m.pose_e_rms[worst]);
     std::printf("mean distance    %.6g  (%.6g · diagonal)\n", m.mean_distance * m.diagonal, m.mean_distance);
     std::printf("diagonal         %.6g\n", m.diagonal);
     std::printf("bpvf             %.6g\n", bits_per_vertex_frame(n, P, H));

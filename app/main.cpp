@@ -125,6 +125,8 @@ int main(int argc, char** argv) {
                        "W.dmat and T.dmat), or a skin.txt file")
       ->required();
   eval_cmd->add_flag("--json", eval.json, "Print the metrics as JSON");
+  eval_cmd->add_option("--per-vertex", eval.per_vertex,
+                       "Write each vertex's RMS error over the poses, in the input's units, to this .npy (N floats)");
   add_declared(eval_cmd, *find_option("threads"), &common.threads);
   add_verbosity(eval_cmd);
 

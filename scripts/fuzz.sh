@@ -29,10 +29,10 @@ targets=("$@")
 build=build-fuzz
 cxx="${HYPERSKIN_FUZZ_CXX:-clang++-14}"
 # -O1 -g1: quick to compile, still fast, and line numbers in every report; no -DNDEBUG, so Eigen's own assertions
-# (sizes, indices) stay on.
+# (sizes, indices) stay on. No Python module: an ASan-instrumented extension cannot load into Debian's Python.
 mkdir -p "$build"
 cmake -S . -B "$build" -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DHYPERSKIN_FUZZ=ON -DHYPERSKIN_SANITIZE=ON -DHYPERSKIN_BUILD_BENCH=OFF \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DHYPERSKIN_FUZZ=ON -DHYPERSKIN_SANITIZE=ON -DHYPERSKIN_BUILD_BENCH=OFF -DHYPERSKIN_BUILD_PYTHON=OFF \
   -DHYPERSKIN_DATA_DIR="$PWD/$build/no-shared-data" > "$build/build.log" 2>&1 || { cat "$build/build.log"; exit 1; }
 cmake --build "$build" -j"$(nproc)" >> "$build/build.log" 2>&1 || { tail -50 "$build/build.log"; exit 1; }
 echo "built $build (clang, ASan + UBSan, libFuzzer)"

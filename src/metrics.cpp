@@ -24,14 +24,17 @@ Metrics block_metrics(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
   const Eigen::VectorXd centroids = poses.rowwise().mean();  // 3P: every pose's centroid
   struct Sums {
     double squared = 0, spread = 0, distance_sum = 0, max_distance = 0;  // in diagonals
+    std::vector<double> pose_squared;                                     // P
     Sums& operator+=(const Sums& o) {
       squared += o.squared, spread += o.spread, distance_sum += o.distance_sum;
       max_distance = std::max(max_distance, o.max_distance);
+      for (size_t p = 0; p < pose_squared.size(); ++p) pose_squared[p] += o.pose_squared[p];
       return *this;
     }
   };
+  m.vertex_rms = Eigen::VectorXd::Zero(n);  // the squared distances first, each vertex in its own block
   const Sums sums = detail::parallel_block_sum<Sums>(
-      n, detail::kVertexBlock, [] { return Sums{}; },
+      n, detail::kVertexBlock, [&] { return Sums{0, 0, 0, 0, std::vector<double>(static_cast<size_t>(P), 0.0)}; },
       [&](int b, int e, Sums& out) {
         const Eigen::MatrixXd rebuilt = reconstruct(b, e);
         for (int p = 0; p < P; ++p) {
@@ -39,10 +42,14 @@ Metrics block_metrics(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
           out.spread += ((a.colwise() - centroids.segment<3>(3 * p)) / d).squaredNorm();
           const Eigen::RowVectorXd dist = ((a - rebuilt.middleRows(3 * p, 3)) / d).colwise().norm();
           out.squared += dist.squaredNorm();
+          out.pose_squared[p] += dist.squaredNorm();
           out.distance_sum += dist.sum();
           out.max_distance = std::max(out.max_distance, dist.maxCoeff());
+          m.vertex_rms.segment(b, e - b) += dist.transpose().cwiseAbs2();
         }
       });
+  m.vertex_rms = (m.vertex_rms / P).cwiseSqrt();
+  for (int p = 0; p < P; ++p) m.pose_e_rms.push_back(e_rms_from_squared_error(sums.pose_squared[p], n, 1, 1.0));
   m.e_rms = e_rms_from_squared_error(sums.squared, n, P, 1.0);  // the sums are in diagonals already
   m.kg_error = sums.spread > 0 ? 100.0 * std::sqrt(sums.squared / sums.spread) : 0.0;
   m.mean_distance = sums.distance_sum / (static_cast<double>(n) * P);
@@ -92,6 +99,20 @@ WeightStats weight_stats(const Eigen::MatrixXd& weights) {
   s.mean_nonzeros = nonzeros.cast<double>().mean();
   s.max_nonzeros = nonzeros.maxCoeff();
   s.mean_above_tenth = (weights.array() > 0.1).cast<double>().rowwise().sum().mean();
+  return s;
+}
+
+VertexErrorStats vertex_error_stats(const Eigen::VectorXd& vertex_rms) {
+  VertexErrorStats s;
+  if (vertex_rms.size() == 0) return s;
+  std::vector<double> v(vertex_rms.data(), vertex_rms.data() + vertex_rms.size());
+  std::sort(v.begin(), v.end());
+  auto quantile = [&](double q) { return v[static_cast<size_t>(std::min<double>(v.size() - 1, std::floor(q * (v.size() - 1) + 0.5)))]; };
+  s.mean = vertex_rms.mean();
+  s.median = quantile(0.5);
+  s.p90 = quantile(0.9);
+  s.p99 = quantile(0.99);
+  s.max = v.back();
   return s;
 }
 

@@ -125,7 +125,11 @@ class OBJECT_OT_hyperskin_bake(bpy.types.Operator):
             if context.workspace is not None:
                 context.workspace.status_text_set(None)
             scene.frame_set(rest_frame)
-        armature, baked = self._build(context, obj, rig, rest, frames, rest_frame)
+        try:
+            armature, baked = self._build(context, obj, rig, rest, frames, rest_frame)
+        except Exception as error:  # a report, never a traceback
+            self.report({"ERROR"}, "hyperskin: could not build the skeleton: %s" % error)
+            return {"CANCELLED"}
         e_rms = rig.report["metrics"]["e_rms"]
         armature["hyperskin_e_rms"] = e_rms
         for warning in rig.report.get("warnings", []):

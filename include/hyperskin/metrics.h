@@ -4,6 +4,8 @@
 
 #include <hyperskin/types.h>
 
+#include <vector>
+
 namespace hyperskin {
 
 struct Metrics {
@@ -15,7 +17,17 @@ struct Metrics {
   double mean_distance = 0;  ///< the mean per-vertex, per-pose distance, divided by d
   double rms_distance = 0;   ///< the root mean square of the per-vertex, per-pose distances, divided by d
   double diagonal = 0;       ///< d
+  /// P: each pose's E_RMS (the same measure over that pose's N vertices).
+  std::vector<double> pose_e_rms;
+  /// N: each vertex's RMS distance over the poses, divided by d.
+  Eigen::VectorXd vertex_rms;
 };
+
+/// Summary statistics of Metrics::vertex_rms (in diagonals): mean, median, 90th and 99th percentiles, maximum.
+struct VertexErrorStats {
+  double mean = 0, median = 0, p90 = 0, p99 = 0, max = 0;
+};
+VertexErrorStats vertex_error_stats(const Eigen::VectorXd& vertex_rms);
 
 /// d, the length of the bounding-box diagonal of the positions (N by 3); stableNorm, so that coordinates beyond
 /// 1e154 do not overflow.

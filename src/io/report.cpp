@@ -11,7 +11,11 @@ using nlohmann::json;
 
 json metrics_object(const Metrics& m, const Rig& rig, int n, int P) {
   const WeightStats w = weight_stats(rig.weights);
+  const VertexErrorStats v = vertex_error_stats(m.vertex_rms);
   return {{"e_rms", m.e_rms},
+          {"pose_e_rms", m.pose_e_rms},
+          {"vertex_rms_over_diagonal",
+           {{"mean", v.mean}, {"median", v.median}, {"p90", v.p90}, {"p99", v.p99}, {"max", v.max}}},
           {"kg_error", m.kg_error},
           {"max_distance_over_diagonal", m.max_distance},
           {"mean_distance_over_diagonal", m.mean_distance},

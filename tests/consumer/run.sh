@@ -18,4 +18,11 @@ for f in weights.npy transforms.npy skin.txt; do
   [ -f "$work/rig/$f" ] || { echo "missing $work/rig/$f"; exit 1; }
 done
 "$work/prefix/bin/hyperskin" --version
+# The Python package, where Debian's Python looks under this prefix (/usr/local/lib/python3.11/dist-packages for the
+# default prefix, which is on Debian's sys.path).
+site="$work/prefix/lib/python3.11/dist-packages"
+if [ -d "$site/hyperskin" ]; then
+  PYTHONPATH="$site" /usr/bin/python3 -c "import hyperskin; print('python module', hyperskin.__version__, hyperskin.__file__)"
+  /usr/bin/python3 -c "import sys; assert '/usr/local/lib/python3.11/dist-packages' in sys.path, sys.path"
+fi
 rm -rf "$work"

@@ -31,8 +31,9 @@ struct RunInfo {
   double frames_per_second = 0;  ///< the glTF animation's frame rate (0: it uses the input's times)
 };
 
-/// The metrics of a rig against an animation as a JSON object (E_RMS, KG error, distances over the diagonal, the
-/// diagonal, bpvf, weight statistics), as `hyperskin eval --json` prints it.
+/// The metrics of a rig against an animation as a JSON object (E_RMS, each pose's E_RMS, statistics of the per-vertex
+/// RMS error, KG error, distances over the diagonal, the diagonal, bpvf, weight statistics), as `hyperskin eval
+/// --json` prints it.
 std::string metrics_json(const Metrics& metrics, const Rig& rig, int vertices, int poses);
 
 /// report.json's content for a fit (pretty-printed JSON, ending with a newline).
