@@ -8,6 +8,7 @@ option(HYPERSKIN_BUILD_BENCH "Build the benchmark program (build/bench/hyperskin
 option(HYPERSKIN_BUILD_PYTHON "Build the Python module (needs pybind11-dev, python3-dev)" ON)
 option(HYPERSKIN_NATIVE "Optimise hyperskin's own code for the building machine's CPU (-march=native); see README" OFF)
 option(HYPERSKIN_SANITIZE "Build everything (library, CLI, tests) with AddressSanitizer and UBSan" OFF)
+option(HYPERSKIN_REPORT_VIEWER "Build the HTML report's viewer into the io library (needs node and npm ci in tools/report)" ON)
 option(HYPERSKIN_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; implies HYPERSKIN_SANITIZE)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -96,6 +97,28 @@ if(HYPERSKIN_NATIVE)
   target_compile_definitions(hyperskin_core PUBLIC EIGEN_MAX_ALIGN_BYTES=64 EIGEN_MAX_STATIC_ALIGN_BYTES=64)
 endif()
 
+# ---- The HTML report's viewer (tools/report): its script (three.js and src/viewer.js, bundled by esbuild) and page
+# template, generated into a C++ source file that the io library compiles in, so that the CLI needs no files at run
+# time and the report no network.
+if(HYPERSKIN_REPORT_VIEWER)
+  find_program(HYPERSKIN_NODE node)
+  set(report_dir ${PROJECT_SOURCE_DIR}/tools/report)
+  if(NOT HYPERSKIN_NODE OR NOT EXISTS ${report_dir}/node_modules/three/package.json
+     OR NOT EXISTS ${report_dir}/node_modules/esbuild/package.json)
+    message(FATAL_ERROR "The HTML report's viewer needs node and tools/report/node_modules: run "
+                        "scripts/install-deps.sh (it runs npm ci there), or configure with -DHYPERSKIN_REPORT_VIEWER=OFF "
+                        "(then `hyperskin report` and `fit --report` say that this build has no viewer).")
+  endif()
+  set(HYPERSKIN_REPORT_VIEWER_SOURCE ${CMAKE_CURRENT_BINARY_DIR}/generated/report_viewer.cpp)
+  add_custom_command(OUTPUT ${HYPERSKIN_REPORT_VIEWER_SOURCE}
+    COMMAND ${HYPERSKIN_NODE} ${report_dir}/build.mjs ${HYPERSKIN_REPORT_VIEWER_SOURCE}
+    DEPENDS ${report_dir}/build.mjs ${report_dir}/src/viewer.js ${report_dir}/src/page.html
+            ${report_dir}/package-lock.json
+    COMMENT "Bundling the HTML report's viewer (tools/report)" VERBATIM)
+else()
+  set(HYPERSKIN_REPORT_VIEWER_SOURCE src/io/detail/no_report_viewer.cpp)
+endif()
+
 # ---- hyperskin::io: file formats (OBJ, npy, DMAT, Tmat, skin.txt, PC2, MDD, glTF, and the scene formats of Assimp)
 # and the rig directory.
 add_library(hyperskin_io
@@ -112,6 +135,8 @@ add_library(hyperskin_io
   src/io/detail/scene_frames.cpp
   src/io/rig.cpp
   src/io/report.cpp
+  src/io/html_report.cpp
+  ${HYPERSKIN_REPORT_VIEWER_SOURCE}
   src/io/staging.cpp
   src/io/detail/text_file.cpp
 )
@@ -132,6 +157,7 @@ if(HYPERSKIN_BUILD_APP)
     app/eval_command.cpp
     app/example_command.cpp
     app/convert_command.cpp
+    app/report_command.cpp
   )
   target_link_libraries(hyperskin PRIVATE hyperskin_core hyperskin_io CLI11::CLI11)
   target_compile_options(hyperskin PRIVATE ${HYPERSKIN_WARNINGS})

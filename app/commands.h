@@ -33,6 +33,7 @@ struct FitArgs {
   std::string gltf;              ///< --gltf FILE.glb or FILE.gltf; empty = none
   double gltf_min_weight = 1e-3;  ///< --gltf-min-weight: weights below are pruned before export
   bool gltf_no_root = false;      ///< --gltf-no-root: no root joint
+  bool report = false;           ///< --report: also OUT/report.html (io/html_report.h)
   double time_limit = 0;         ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
   std::string preset;            ///< the preset the options started from ("" = none)
   FitOptions options;            ///< the preset's options with the flags given applied
@@ -44,6 +45,14 @@ struct EvalArgs {
   std::string rig;  ///< a rig directory, a DMAT rig directory or a skin.txt file (io/rig.h)
   bool json = false;
   std::string per_vertex;  ///< --per-vertex FILE.npy: each vertex's RMS error (N floats, input units)
+};
+
+struct ReportArgs {
+  InputArgs input;
+  std::string rig;    ///< as EvalArgs::rig; a rig directory's report.json adds the fit's details
+  std::string out;    ///< the .html file; default RIG/report.html for a rig directory
+  std::string title;  ///< default: the animation's name (from its inputs)
+  bool force = false;
 };
 
 struct ConvertArgs {
@@ -62,6 +71,14 @@ int run_fit(const FitArgs& args, const CommonArgs& common);
 int run_eval(const EvalArgs& args, const CommonArgs& common);
 int run_example(const ExampleArgs& args, const CommonArgs& common);
 int run_convert(const ConvertArgs& args, const CommonArgs& common);
+int run_report(const ReportArgs& args, const CommonArgs& common);
+
+/// The rig at `path` (io/rig.h), checked against the animation's vertex and pose counts.
+Rig read_rig_for(const std::string& path, const Animation& animation);
+
+/// A name for the animation, from its inputs, for titles: a scene file's or directory's name, or the name of the
+/// folder that holds a "poses" directory (data/horse-gallop/poses: "horse-gallop").
+std::string animation_title(const InputArgs& input);
 
 /// The files an input names (the inputs and the rest pose), which no output may replace.
 std::vector<std::string> input_files(const InputArgs& input);

@@ -14,19 +14,25 @@
 
 namespace hyperskin::app {
 
+Rig read_rig_for(const std::string& path, const Animation& animation) {
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  Rig rig = io::read_rig(path, animation.pose_names);
+  if (rig.num_vertices() != n)
+    throw Error(ErrorCode::InvalidInput, path + ": the rig has " + std::to_string(rig.num_vertices()) +
+                                             " vertices, the animation " + std::to_string(n));
+  if (rig.num_poses() != P)
+    throw Error(ErrorCode::InvalidInput, path + ": the rig has " + std::to_string(rig.num_poses()) +
+                                             " poses, the animation " + std::to_string(P));
+  return rig;
+}
+
 int run_eval(const EvalArgs& args, const CommonArgs& common) {
   return run_guarded([&] {
     set_threads(common.threads);
     const Animation animation = io::read_animation(args.input.inputs, args.input.source);
     const int n = animation.num_vertices(), P = animation.num_poses();
-    const Rig rig = io::read_rig(args.rig, animation.pose_names);
+    const Rig rig = read_rig_for(args.rig, animation);
     const int H = rig.num_handles();
-    if (rig.num_vertices() != n)
-      throw Error(ErrorCode::InvalidInput, args.rig + ": the rig has " + std::to_string(rig.num_vertices()) +
-                                               " vertices, the animation " + std::to_string(n));
-    if (rig.num_poses() != P)
-      throw Error(ErrorCode::InvalidInput, args.rig + ": the rig has " + std::to_string(rig.num_poses()) +
-                                               " poses, the animation " + std::to_string(P));
     const Metrics m = compare_to_rig(animation.rest, animation.poses, rig);
     if (!args.per_vertex.empty()) {
       io::StagedFile out("--per-vertex", args.per_vertex, /*force=*/true, input_files(args.input));

@@ -1,5 +1,6 @@
 // hyperskin fit: read the animation, fit, write the rig directory (and the glTF), report.
 #include <hyperskin/io/gltf.h>
+#include <hyperskin/io/html_report.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/io/report.h>
 #include <hyperskin/io/rig.h>
@@ -56,6 +57,9 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     const FitOptions& options = args.options;
     validate(options);  // before anything is read or created
     if (!args.gltf.empty()) check_gltf(options);
+    if (args.report && !io::html_report_available())
+      throw Error(ErrorCode::InvalidArgument, "--report: this build of hyperskin has no HTML report viewer (configured "
+                                              "with -DHYPERSKIN_REPORT_VIEWER=OFF)");
     const std::vector<std::string> inputs = input_files(args.input);
     io::StagedDirectory out(args.out, args.force, inputs, "--out");  // fails now, not after the fit
     std::unique_ptr<io::StagedFile> glb;
@@ -99,6 +103,7 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     std::vector<std::string> files = {"weights.npy", "transforms.npy"};
     if (rig.rest.size() > 0) files.push_back("rest.npy");
     files.insert(files.end(), {"skin.txt", "report.json"});
+    if (args.report) files.push_back("report.html");
     try {
       io::write_rig(out.path(), rig,
                     {"hyperskin " + std::string(HYPERSKIN_VERSION) + " (Hyperspectral Inverse Skinning)",
@@ -139,7 +144,14 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       run.time_limit = args.time_limit;
       run.outputs = gltf_files;
       run.seconds_total = seconds_since(started);
-      io::write_rig_report(out.path(), io::fit_report_json(animation, options, result, run));
+      const std::string report_json = io::fit_report_json(animation, options, result, run);
+      io::write_rig_report(out.path(), report_json);
+      if (args.report) {
+        io::HtmlReportInfo info;
+        info.title = animation_title(args.input);
+        info.fit_report_json = report_json;
+        io::write_html_report(out.file("report.html"), animation, rig, info);
+      }
     } catch (const Error& e) {  // name the files as the user will know them, not by their staging path
       throw Error(e.code(), out.as_target(e.what()));
     }

@@ -110,6 +110,10 @@ int main(int argc, char** argv) {
   fit_cmd->add_flag("--gltf-no-root", fit.gltf_no_root,
                     "No root joint above the handles' joints in the glTF (the root is then a plain node)")
       ->group(kOutputGroup);
+  fit_cmd->add_flag("--report", fit.report,
+                    "Also write OUT/report.html: the input and the rig's reconstruction playing side by side in any "
+                    "browser, with the error and the weights as colours, plots and a summary (hyperskin report)")
+      ->group(kOutputGroup);
   fit_cmd->add_flag("--write-poses", fit.write_poses, "Also write the reconstructed poses to OUT/poses/*.obj")
       ->group(kOutputGroup);
   fit_cmd->add_flag("--force", fit.force, "Replace --out (and --gltf) if they exist")->group(kOutputGroup);
@@ -129,6 +133,25 @@ int main(int argc, char** argv) {
                        "Write each vertex's RMS error over the poses, in the input's units, to this .npy (N floats)");
   add_declared(eval_cmd, *find_option("threads"), &common.threads);
   add_verbosity(eval_cmd);
+
+  // ---- report
+  ReportArgs report;
+  CLI::App* report_cmd = cli.add_subcommand(
+      "report",
+      "Write a rig and its animation as one HTML page for any browser, offline: both playing side by side, the "
+      "error and the weights as colours, plots and a summary");
+  add_inputs(report_cmd, report.input);
+  report_cmd->add_option("--rig", report.rig,
+                         "A directory written by 'hyperskin fit' (its report.json adds the fit's options, times and "
+                         "convergence), a DMAT rig or a skin.txt file")
+      ->required();
+  report_cmd->add_option("-o,--out", report.out, "The .html file to write (default: RIG/report.html)")
+      ->group(kOutputGroup);
+  report_cmd->add_option("--title", report.title, "The page's title (default: the animation's name)")
+      ->group(kOutputGroup);
+  report_cmd->add_flag("--force", report.force, "Replace --out if it exists")->group(kOutputGroup);
+  add_declared(report_cmd, *find_option("threads"), &common.threads);
+  add_verbosity(report_cmd);
 
   // ---- convert
   ConvertArgs convert;
@@ -178,5 +201,6 @@ int main(int argc, char** argv) {
     });
   if (eval_cmd->parsed()) return run_eval(eval, common);
   if (convert_cmd->parsed()) return run_convert(convert, common);
+  if (report_cmd->parsed()) return run_report(report, common);
   return run_example(example, common);
 }

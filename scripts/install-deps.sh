@@ -14,9 +14,12 @@ missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-# Node.js runs the Khronos glTF validator in the tests (tools/gltf-validate). Any node/npm will do: Debian's, or one
-# that came with the machine.
+# Node.js (npm packages pinned by lock files): tools/gltf-validate runs the Khronos glTF validator in the tests;
+# tools/report bundles the HTML report's viewer (three.js, esbuild) into the build, and its test drives Debian's
+# Chromium headless (playwright-core, which downloads no browser). Any node/npm will do: Debian's, or one that came
+# with the machine.
 if ! command -v node >/dev/null || ! command -v npm >/dev/null; then missing+=(nodejs npm); fi
+command -v chromium >/dev/null || missing+=(chromium)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "installing: ${missing[*]}"
   SUDO=""
@@ -24,10 +27,12 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
-# The validator and its lock file: npm ci again only when package-lock.json changed since the last install.
-validator_dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/tools/gltf-validate"
-if [ ! -f "$validator_dir/node_modules/.package-lock.json" ] ||
-   [ "$validator_dir/package-lock.json" -nt "$validator_dir/node_modules/.package-lock.json" ]; then
-  echo "installing the glTF validator (npm ci in tools/gltf-validate)"
-  (cd "$validator_dir" && npm ci --no-audit --no-fund --loglevel=error)
-fi
+# npm ci again only where package-lock.json changed since the last install.
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+for dir in "$root/tools/gltf-validate" "$root/tools/report"; do
+  if [ ! -f "$dir/node_modules/.package-lock.json" ] ||
+     [ "$dir/package-lock.json" -nt "$dir/node_modules/.package-lock.json" ]; then
+    echo "installing the npm packages of ${dir#"$root"/} (npm ci)"
+    (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
+  fi
+done

@@ -14,7 +14,7 @@ function(hyperskin_test name)
 endfunction()
 
 foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test scene_test fit_test simplex_test
-    closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test)
+    closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test html_report_test)
   hyperskin_test(${t})
 endforeach()
 
@@ -33,8 +33,9 @@ target_link_libraries(scene_test PRIVATE TinyGLTF::TinyGLTF)
 # Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers.
 target_include_directories(closest_flat_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(simplex_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
-# report.json is parsed back.
+# report.json and the HTML report's data are parsed back.
 target_link_libraries(rig_io_test PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(html_report_test PRIVATE nlohmann_json::nlohmann_json)
 
 # glTF export: reads the files back with tinygltf, and runs the Khronos validator (tools/gltf-validate, installed by
 # scripts/install-deps.sh) with node; that case skips itself when node or the validator is missing.
@@ -45,6 +46,15 @@ foreach(t gltf_test cli_test)
   target_compile_definitions(${t} PRIVATE HYPERSKIN_NODE="${HYPERSKIN_NODE}"
     HYPERSKIN_GLTF_VALIDATOR="${PROJECT_SOURCE_DIR}/tools/gltf-validate/validate.mjs")
 endforeach()
+
+# The HTML report in Debian's Chromium, headless, driven by playwright-core (tools/report, installed by
+# scripts/install-deps.sh): it skips itself (exit 77) when Chromium is missing.
+if(HYPERSKIN_REPORT_VIEWER AND TARGET hyperskin)
+  add_test(NAME Report.ChromiumShowsTheRigAsHyperskinReconstructsIt
+    COMMAND ${HYPERSKIN_NODE} ${PROJECT_SOURCE_DIR}/tools/report/test/report_test.mjs $<TARGET_FILE:hyperskin>
+            ${CMAKE_CURRENT_BINARY_DIR}/report-work)
+  set_tests_properties(Report.ChromiumShowsTheRigAsHyperskinReconstructsIt PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+endif()
 
 # The installed package, used by a separate project (tests/consumer): cmake --install into a fresh prefix, then
 # configure, build and run the consumer against it. Not in sanitized builds (the consumer would need the sanitizer

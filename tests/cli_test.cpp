@@ -4,6 +4,7 @@
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/io/animation.h>
+#include <hyperskin/io/html_report.h>
 #include <hyperskin/io/rig.h>
 #include <hyperskin/skinning.h>
 #include <hyperskin/version.h>
@@ -133,6 +134,51 @@ TEST_F(Cli, ExistingNonEmptyOutputNeedsForce) {
   r = run(fit_args(out) + " --force");
   EXPECT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(fs::exists(out / "weights.npy"));
+}
+
+TEST_F(Cli, FitReportAndTheReportCommandWriteTheHtmlReport) {
+  if (!hyperskin::io::html_report_available()) GTEST_SKIP() << "built without the report's viewer";
+  const fs::path out = dir_ / "rig";
+  const std::string inputs = " --rest " + q(dir_ / "anim/rest.obj") + " " + q(dir_ / "anim/poses");
+  RunResult r = run(fit_args(out) + " --report");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string page = hyperskin::test::read_text(out / "report.html");
+  EXPECT_EQ(page.rfind("<!doctype html>", 0), 0u);
+  EXPECT_NE(page.find("<title>anim · hyperskin report</title>"), std::string::npos) << "named after the input";
+
+  // `report` refuses to replace the page without --force, and writes RIG/report.html by default.
+  const auto before = fs::last_write_time(out / "report.html");
+  r = run("report" + inputs + " --rig " + q(out));
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_NE(r.err.find("report.html"), std::string::npos) << r.err;
+  EXPECT_EQ(fs::last_write_time(out / "report.html"), before);
+  r = run("report" + inputs + " --rig " + q(out) + " --force --title 'my tube'");
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("report.html"), std::string::npos) << "the last line names the file: " << r.err;
+  EXPECT_NE(hyperskin::test::read_text(out / "report.html").find("<h1>my tube</h1>"), std::string::npos);
+
+  // A rig given as a file needs --out; a broken report.json is a warning (the page leaves out the fit's details).
+  r = run("report" + inputs + " --rig " + q(out / "skin.txt"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("--out"), std::string::npos) << r.err;
+  std::ofstream(out / "report.json") << "{ broken";
+  r = run("report" + inputs + " --rig " + q(out) + " -o " + q(dir_ / "page.html"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("report.json"), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::exists(dir_ / "page.html"));
+
+  // A rig of another animation: an input error, and no page.
+  ASSERT_EQ(run("example -q " + q(dir_ / "other") + " --bones 3 --poses 4").code, 0);
+  r = run("report --rest " + q(dir_ / "other/rest.obj") + " " + q(dir_ / "other/poses") + " --rig " + q(out) +
+          " -o " + q(dir_ / "other.html"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("poses"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "other.html"));
+  // An output directory that does not exist: an I/O error naming it.
+  r = run("report" + inputs + " --rig " + q(out) + " -o " + q(dir_ / "missing/page.html"));
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_NE(r.err.find("missing"), std::string::npos) << r.err;
 }
 
 TEST_F(Cli, TimeLimitWritesTheBestRigSoFarWithAWarning) {
@@ -338,9 +384,10 @@ TEST_F(Cli, EveryDeclaredOptionIsInTheHelpWithItsDefaultAndInTheReport) {
     const std::string line = help.substr(at, help.find('\n', help.find(std::string(info.help).substr(0, 20), at)) - at);
     EXPECT_NE(line.find(std::string(info.help)), std::string::npos) << flag << ": " << line;
     if constexpr (!std::is_same_v<T, bool>) {
-      if (info.name != "handles")  // required: no default shown
+      if (info.name != "handles") {  // required: no default shown
         EXPECT_NE(line.find("(default " + hyperskin::format_option_value(*value)), std::string::npos)
             << flag << ": " << line;
+      }
     }
     EXPECT_NE(report.find("\"" + std::string(info.name) + "\": "), std::string::npos) << info.name << " not in report";
   });

@@ -4,6 +4,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "detail/text_file.h"
+
 namespace hyperskin::io {
 namespace {
 
@@ -115,6 +117,18 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
     report["gltf"] = gltf;
   }
   return report.dump(2) + "\n";
+}
+
+std::string read_fit_report_json(const std::string& path) {
+  std::string text = detail::read_whole_file(path);
+  json value;
+  try {
+    value = json::parse(text);
+  } catch (const json::exception& e) {
+    throw Error(ErrorCode::InvalidInput, path + ": not JSON (" + e.what() + ")");
+  }
+  if (!value.is_object()) throw Error(ErrorCode::InvalidInput, path + ": not a JSON object");
+  return text;
 }
 
 }  // namespace hyperskin::io

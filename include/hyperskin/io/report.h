@@ -42,4 +42,8 @@ std::string metrics_json(const Metrics& metrics, const Rig& rig, int vertices, i
 std::string fit_report_json(const Animation& animation, const FitOptions& options, const FitResult& result,
                             const RunInfo& run = {});
 
+/// The text of a report.json file, checked to be a JSON object (for io/html_report.h's HtmlReportInfo).
+/// @throws Error(Io) if it cannot be read; Error(InvalidInput) naming the file if it is not a JSON object.
+std::string read_fit_report_json(const std::string& path);
+
 }  // namespace hyperskin::io
