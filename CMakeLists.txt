@@ -65,6 +65,7 @@ add_library(hyperskin_core
   src/skinning.cpp
   src/metrics.cpp
   src/synthetic.cpp
+  src/quantize.cpp
   src/detail/animation_checks.cpp
   src/detail/flat_solver.cpp
   src/detail/flat_start.cpp
@@ -136,6 +137,8 @@ add_library(hyperskin_io
   src/io/rig.cpp
   src/io/report.cpp
   src/io/html_report.cpp
+  src/io/hsk.cpp
+  src/io/compress.cpp
   ${HYPERSKIN_REPORT_VIEWER_SOURCE}
   src/io/staging.cpp
   src/io/detail/text_file.cpp
@@ -143,7 +146,7 @@ add_library(hyperskin_io
 add_library(hyperskin::io ALIAS hyperskin_io)
 set_target_properties(hyperskin_io PROPERTIES EXPORT_NAME io OUTPUT_NAME hyperskin_io)
 target_link_libraries(hyperskin_io PUBLIC hyperskin_core
-  PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json assimp::assimp)
+  PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json assimp::assimp PkgConfig::ZSTD ZLIB::ZLIB)
 target_compile_options(hyperskin_io PRIVATE ${HYPERSKIN_WARNINGS})
 hyperskin_cpu_flags(hyperskin_io)
 
@@ -158,6 +161,7 @@ if(HYPERSKIN_BUILD_APP)
     app/example_command.cpp
     app/convert_command.cpp
     app/report_command.cpp
+    app/compress_command.cpp
   )
   target_link_libraries(hyperskin PRIVATE hyperskin_core hyperskin_io CLI11::CLI11)
   target_compile_options(hyperskin PRIVATE ${HYPERSKIN_WARNINGS})

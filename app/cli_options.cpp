@@ -77,12 +77,18 @@ void FitOptionFlags::add_group(CLI::App* cmd, OptionGroup group, const std::stri
   });
 }
 
-void FitOptionFlags::require(std::string_view name) {
+bool FitOptionFlags::given(std::string_view name) const {
+  for (size_t k = 0; k < flags_.size(); ++k)
+    if (names_[k] == name) return flags_[k]->count() > 0;
+  return false;
+}
+
+void FitOptionFlags::without_default(std::string_view name, const std::string& note) {
   for (size_t k = 0; k < flags_.size(); ++k)
     if (names_[k] == name) {
       const OptionInfo& info = *find_option(name);
       const std::string range = describe_range(info.range, true);
-      flags_[k]->required()->description(std::string(info.help) + (range.empty() ? "" : " (" + range + ")"));
+      flags_[k]->description(std::string(info.help) + " (" + note + (range.empty() ? "" : "; " + range) + ")");
     }
 }
 

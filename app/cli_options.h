@@ -32,13 +32,15 @@ class FitOptionFlags {
  public:
   /// Adds the options of one group (OptionGroup) to cmd, in declaration order, under the CLI group `cli_group`.
   void add_group(CLI::App* cmd, OptionGroup group, const std::string& cli_group);
-  /// Makes an option added already required (its help then shows no default).
-  void require(std::string_view name);
+  /// Shows `note` instead of an option's default in its help (for an option that must be given, or another instead).
+  void without_default(std::string_view name, const std::string& note);
   /// Adds --preset to cmd.
   void add_preset(CLI::App* cmd, const std::string& cli_group);
 
   /// After parsing: the preset's options (the defaults without --preset) with every flag given applied on top.
   FitOptions options() const;
+  /// Whether the option's flag was given.
+  bool given(std::string_view name) const;
   /// The preset given, or "".
   const std::string& preset() const { return preset_; }
 

@@ -34,6 +34,8 @@ struct FitArgs {
   double gltf_min_weight = 1e-3;  ///< --gltf-min-weight: weights below are pruned before export
   bool gltf_no_root = false;      ///< --gltf-no-root: no root joint
   bool report = false;           ///< --report: also OUT/report.html (io/html_report.h)
+  double target_error = 0;       ///< --target-error: the fewest handles reaching this E_RMS (fit_to_error); 0 = none
+  int max_handles = 0;           ///< --max-handles: the most --target-error tries (0: 3P + 1 and N only)
   double time_limit = 0;         ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
   std::string preset;            ///< the preset the options started from ("" = none)
   FitOptions options;            ///< the preset's options with the flags given applied
@@ -55,6 +57,25 @@ struct ReportArgs {
   bool force = false;
 };
 
+struct CompressArgs {
+  InputArgs input;
+  std::string out;                 ///< FILE.hsk
+  double bpvf = 0;                 ///< --bpvf: the budget
+  double target_error = 0;         ///< --target-error: the smallest file reaching this E_RMS
+  std::string sweep;               ///< --sweep FILE.csv: the rate-distortion curve instead
+  std::vector<int> sweep_handles;  ///< --sweep-handles: the handle counts of the sweep (default 4, 8, 16, ...)
+  int max_handles = 0;             ///< --max-handles: the most handles to try (0: min(3P + 1, N, 256))
+  bool force = false;
+};
+
+struct DecompressArgs {
+  std::string file;                   ///< FILE.hsk
+  std::string rest;                   ///< --rest: the rest mesh the file was made for
+  std::string out;                    ///< directory for NAME.obj
+  std::vector<std::string> original;  ///< optional: the original poses, to measure the error again
+  bool force = false;
+};
+
 struct ConvertArgs {
   InputArgs input;
   std::string out;  ///< directory for rest.obj and poses/*.obj
@@ -72,6 +93,8 @@ int run_eval(const EvalArgs& args, const CommonArgs& common);
 int run_example(const ExampleArgs& args, const CommonArgs& common);
 int run_convert(const ConvertArgs& args, const CommonArgs& common);
 int run_report(const ReportArgs& args, const CommonArgs& common);
+int run_compress(const CompressArgs& args, const CommonArgs& common);
+int run_decompress(const DecompressArgs& args, const CommonArgs& common);
 
 /// The rig at `path` (io/rig.h), checked against the animation's vertex and pose counts.
 Rig read_rig_for(const std::string& path, const Animation& animation);

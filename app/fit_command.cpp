@@ -90,7 +90,20 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     bool timed_out = false;
     const auto deadline = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                         std::chrono::duration<double>(args.time_limit));
-    FitResult result = fit(animation, options, printer.callback(deadline, args.time_limit > 0 ? &timed_out : nullptr));
+    const ProgressCallback callback = printer.callback(deadline, args.time_limit > 0 ? &timed_out : nullptr);
+    FitResult result;
+    if (args.target_error > 0) {
+      run.target_error = args.target_error;
+      result = fit_to_error(animation, options, args.target_error, args.max_handles, &run.handle_search, callback);
+      std::string tried;
+      for (const HandleSearchStep& s : run.handle_search)
+        tried += (tried.empty() ? "" : ", ") + std::to_string(s.handles) + " (" + format_option_value(s.e_rms) + ")";
+      printer.line("hyperskin: " + std::to_string(result.rig.num_handles()) + " handles reach E_RMS " +
+                   format_option_value(result.metrics.e_rms) + " (target " + format_option_value(args.target_error) +
+                   "); tried H (E_RMS): " + tried);
+    } else {
+      result = fit(animation, options, callback);
+    }
     if (timed_out)
       result.warnings.push_back("--time-limit " + format_option_value(args.time_limit) +
                                 " s reached: wrote the best rig found so far (E_RMS " +

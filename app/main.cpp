@@ -86,8 +86,17 @@ int main(int argc, char** argv) {
   CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
   add_inputs(fit_cmd, fit.input);
   flags.add_group(fit_cmd, OptionGroup::basic, kBasicGroup);
-  flags.require("handles");
+  flags.without_default("handles", "required, unless --target-error chooses it");
   flags.add_preset(fit_cmd, kBasicGroup);
+  fit_cmd->add_option("--target-error", fit.target_error,
+                      "Instead of --handles: the fewest handles whose rig reaches this E_RMS (doubling, then "
+                      "bisection; each a full fit; report.json records the search)")
+      ->check(CLI::PositiveNumber)
+      ->group(kBasicGroup);
+  fit_cmd->add_option("--max-handles", fit.max_handles,
+                      "With --target-error: the most handles to try (default 0: up to 3P + 1 and N)")
+      ->check(CLI::NonNegativeNumber)
+      ->group(kBasicGroup);
   fit_cmd->add_option("--time-limit", fit.time_limit,
                       "Seconds; when reached, write the best rig found so far with a warning (default 0: no limit)")
       ->check(CLI::NonNegativeNumber)
@@ -153,6 +162,58 @@ int main(int argc, char** argv) {
   add_declared(report_cmd, *find_option("threads"), &common.threads);
   add_verbosity(report_cmd);
 
+  // ---- compress, decompress
+  CompressArgs compress;
+  CLI::App* compress_cmd = cli.add_subcommand(
+      "compress", "Store an animation as a small .hsk file (a quantised rig): the most accurate within a budget of "
+                  "bits per vertex per frame, or the smallest that reaches an error");
+  add_inputs(compress_cmd, compress.input);
+  compress_cmd->add_option("--bpvf", compress.bpvf,
+                           "The budget: at most this many bits per vertex per frame (8 x file bytes / (N x P); the "
+                           "rest mesh is not counted)")
+      ->check(CLI::PositiveNumber)
+      ->group(kBasicGroup);
+  compress_cmd->add_option("--target-error", compress.target_error,
+                           "Instead of --bpvf: the smallest file whose decoded E_RMS is at most this")
+      ->check(CLI::PositiveNumber)
+      ->group(kBasicGroup);
+  compress_cmd->add_option("--max-handles", compress.max_handles,
+                           "The most handles to try (default 0: min(3P + 1, N, 256))")
+      ->check(CLI::NonNegativeNumber)
+      ->group(kBasicGroup);
+  add_declared(compress_cmd, *find_option("threads"), &common.threads);
+  add_verbosity(compress_cmd);
+  compress_cmd->add_option("-o,--out", compress.out, "The .hsk file to write")->group(kOutputGroup);
+  compress_cmd->add_option("--sweep", compress.sweep,
+                           "Instead: write the rate-distortion curve as CSV (handles, influences, bits, bytes, bpvf, "
+                           "E_RMS, KG, whether on the Pareto front)")
+      ->group(kOutputGroup);
+  compress_cmd->add_option("--sweep-handles", compress.sweep_handles,
+                           "The handle counts of --sweep (default 4, 8, 16, ... up to min(3P + 1, N, 256))")
+      ->delimiter(',')
+      ->check(CLI::PositiveNumber)
+      ->group(kOutputGroup);
+  compress_cmd->add_flag("--force", compress.force, "Replace --out (and --sweep) if they exist")->group(kOutputGroup);
+
+  DecompressArgs decompress;
+  CLI::App* decompress_cmd = cli.add_subcommand(
+      "decompress", "Rebuild the poses of a .hsk file from it and the rest mesh, as OUT/NAME.obj in the input's order "
+                    "and names; give the original poses too to measure the error again");
+  decompress_cmd->add_option("file", decompress.file, "The .hsk file")->required()->group(kInputGroup);
+  decompress_cmd->add_option("original", decompress.original,
+                             "Optional: the original poses (as for fit), to measure the decoded error against them")
+      ->group(kInputGroup);
+  decompress_cmd->add_option("--rest", decompress.rest, "The rest mesh the file was made for (OBJ or scene file)")
+      ->required()
+      ->group(kInputGroup);
+  decompress_cmd->add_option("-o,--out", decompress.out, "Output directory for NAME.obj")
+      ->required()
+      ->group(kOutputGroup);
+  decompress_cmd->add_flag("--force", decompress.force, "Replace --out if it exists and is not empty")
+      ->group(kOutputGroup);
+  add_declared(decompress_cmd, *find_option("threads"), &common.threads);
+  add_verbosity(decompress_cmd);
+
   // ---- convert
   ConvertArgs convert;
   CLI::App* convert_cmd = cli.add_subcommand(
@@ -194,6 +255,10 @@ int main(int argc, char** argv) {
   common.verbosity = quiet ? Verbosity::quiet : verbose ? Verbosity::verbose : Verbosity::normal;
   if (fit_cmd->parsed())
     return run_guarded([&] {
+      if (fit.target_error > 0 && flags.given("handles"))
+        throw Error(ErrorCode::InvalidArgument, "--handles and --target-error exclude each other");
+      if (fit.target_error == 0 && !flags.given("handles"))
+        throw Error(ErrorCode::InvalidArgument, "--handles is required (or --target-error E, to choose it)");
       fit.options = flags.options();
       fit.preset = flags.preset();
       fit.command_line = command_line(argc, argv);
@@ -202,5 +267,7 @@ int main(int argc, char** argv) {
   if (eval_cmd->parsed()) return run_eval(eval, common);
   if (convert_cmd->parsed()) return run_convert(convert, common);
   if (report_cmd->parsed()) return run_report(report, common);
+  if (compress_cmd->parsed()) return run_compress(compress, common);
+  if (decompress_cmd->parsed()) return run_decompress(decompress, common);
   return run_example(example, common);
 }

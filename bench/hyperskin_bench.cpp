@@ -2,11 +2,18 @@
 // ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
 //
 //   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--huge] [--scaling]
+//                               [--compress]
+//
+// --compress adds a table of `hyperskin compress` (io/compress.h) on the shared animations at budgets of the
+// paper's Table 3, and of decoding the file (parse_hsk and skinning the poses); `--only compress` runs only those.
 //
 // --scaling adds a table of total time as N, P and H each grow with the others fixed, with the fitted exponent
 // (the slope of log time against log size between the smallest and the largest run).
 #include <hyperskin/fit.h>
+#include <hyperskin/io/compress.h>
 #include <hyperskin/io/obj.h>
+#include <hyperskin/metrics.h>
+#include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
 #include <omp.h>
 #include <sys/resource.h>
@@ -42,19 +49,64 @@ double peak_rss_mib() {
   return u.ru_maxrss / 1024.0;
 }
 
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+/// compress at a budget (reading excluded), then decoding: parse the bytes and skin every pose.
+void compress_table(const std::string& data, const std::string& only, int repeat) {
+  struct Budget {
+    const char* name;
+    double bpvf;
+  };
+  std::printf("\n| workload | N | P | bpvf budget | actual bpvf | H | K | bits (w, t) | decoded E_RMS | compress s | "
+              "decode s |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const Budget& b : {Budget{"horse-gallop", 7.12}, Budget{"horse-gallop", 14.24}, Budget{"pcow", 2.89},
+                          Budget{"pcow", 6.94}}) {
+    const std::string dir = data + "/" + b.name;
+    if (!std::filesystem::exists(dir + "/rest.obj")) continue;
+    char label[64];
+    std::snprintf(label, sizeof label, "compress %s %.2f", b.name, b.bpvf);
+    if (!only.empty() && std::string(label).find(only) == std::string::npos) continue;
+    const hyperskin::Animation a = hyperskin::io::read_obj_animation(dir + "/rest.obj", {dir + "/poses"});
+    hyperskin::io::CompressOptions o;
+    o.bpvf = b.bpvf;
+    std::vector<double> encode, decode;
+    hyperskin::io::CompressResult last;
+    double decoded_e_rms = 0;
+    for (int r = 0; r < repeat; ++r) {
+      auto t0 = std::chrono::steady_clock::now();
+      last = hyperskin::io::compress_animation(a, o);
+      encode.push_back(seconds_since(t0));
+      t0 = std::chrono::steady_clock::now();
+      const hyperskin::io::HskFile file = hyperskin::io::parse_hsk(last.bytes, b.name);
+      const Eigen::MatrixXd poses = hyperskin::skin(a.rest, file.rig());
+      decode.push_back(seconds_since(t0));
+      decoded_e_rms = hyperskin::compare_animations(a.rest, a.poses, poses).e_rms;
+    }
+    const hyperskin::io::CompressTrial& c = last.chosen;
+    std::printf("| %s | %d | %d | %.2f | %.3f | %d | %d | %d, %d | %.4g | %.1f | %.3f |\n", label, a.num_vertices(),
+                a.num_poses(), b.bpvf, c.bpvf, c.handles, c.influences, c.weight_bits, c.transform_bits, decoded_e_rms,
+                median(encode), median(decode));
+    std::fflush(stdout);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
   int repeat = 1, threads = 0;
   std::string only;
-  bool synthetic = false, huge = false, scaling = false;
+  bool synthetic = false, huge = false, scaling = false, compress = false;
   cli.add_option("--repeat", repeat, "Runs per workload; the table shows medians")->capture_default_str();
   cli.add_option("--threads", threads, "Threads (0 = all cores)")->capture_default_str();
   cli.add_option("--only", only, "Run only workloads whose name contains this");
   cli.add_flag("--synthetic", synthetic, "Also run the large synthetic workloads");
   cli.add_flag("--huge", huge, "Also run the huge synthetic workload (200000 x 100 x 40; minutes, several GiB)");
   cli.add_flag("--scaling", scaling, "Also print how the total time grows with N, P and H");
+  cli.add_flag("--compress", compress,
+               "Also time compress (at budgets of the paper's Table 3) and decoding on the shared animations");
   CLI11_PARSE(cli, argc, argv);
   if (threads > 0) omp_set_num_threads(threads);
 
@@ -129,6 +181,7 @@ int main(int argc, char** argv) {
   }
   std::printf("\n%d thread(s), median of %d run(s); peak RSS is the process's high-water mark so far.\n",
               omp_get_max_threads(), repeat);
+  if (compress) compress_table(data, only, repeat);
   if (!scaling) return 0;
 
   // Scaling: one parameter grows, the others stay at N = 4800 (200 rings × 24), P = 20, H = 10.

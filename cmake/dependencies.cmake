@@ -8,6 +8,9 @@ pkg_check_modules(CLP REQUIRED IMPORTED_TARGET clp)
 find_package(TinyGLTF REQUIRED)
 # Scene files other than glTF: FBX, Collada, DirectX, ... (src/io/assimp_reader.cpp).
 find_package(assimp 5.2 REQUIRED)
+# The .hsk file (src/io/hsk.cpp): zstd compresses its sections, zlib's CRC-32 checks it.
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+find_package(ZLIB REQUIRED)
 # report.json (src/io/report.cpp).
 find_package(nlohmann_json 3.10 REQUIRED)
 if(HYPERSKIN_BUILD_APP OR HYPERSKIN_BUILD_TESTS OR HYPERSKIN_BUILD_BENCH)

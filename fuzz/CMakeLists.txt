@@ -8,7 +8,7 @@ target_compile_options(hyperskin_core PRIVATE -fsanitize=fuzzer-no-link)
 target_compile_options(hyperskin_io PRIVATE -fsanitize=fuzzer-no-link)
 
 foreach(target fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_point_cache fuzz_gltf_scene fuzz_assimp_scene
-    fuzz_fit fuzz_html_report)
+    fuzz_fit fuzz_html_report fuzz_hsk)
   add_executable(${target} ${target}.cpp)
   target_link_libraries(${target} PRIVATE hyperskin_core hyperskin_io)
   target_compile_options(${target} PRIVATE ${HYPERSKIN_WARNINGS} -fsanitize=fuzzer)

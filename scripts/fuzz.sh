@@ -24,7 +24,7 @@ shift || true
 targets=("$@")
 # fuzz_assimp_scene is not in the default list: it finds memory exhaustion and leaks inside Assimp 5.2 itself on
 # malformed files within a minute (README, Fuzzing), which would fail every bounded run. Run it by name.
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_point_cache fuzz_gltf_scene fuzz_fit fuzz_html_report)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_point_cache fuzz_gltf_scene fuzz_fit fuzz_html_report fuzz_hsk)
 
 build=build-fuzz
 cxx="${HYPERSKIN_FUZZ_CXX:-clang++-14}"

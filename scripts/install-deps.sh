@@ -2,7 +2,7 @@
 # Installs the Debian packages hyperskin needs to build and test. Installs only what is missing.
 set -euo pipefail
 packages=(cmake g++ make pkg-config libeigen3-dev libcli11-dev nlohmann-json3-dev libgtest-dev coinor-libclp-dev
-  libtinygltf-dev libassimp-dev)
+  libtinygltf-dev libassimp-dev libzstd-dev zlib1g-dev)
 # The Python module, for Debian's own Python (also Blender's), and its tests.
 packages+=(python3-dev pybind11-dev python3-numpy python3-pytest)
 # The tests: Blender makes scene files with its own exporters and plays back our glTF exports; script(1) (bsdutils)

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <map>
 #include <cmath>
 
 #include "detail/animation_checks.h"
@@ -144,6 +145,45 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   if (result.rig.rest.size() > 0) result.rig.rest = (result.rig.rest * scale).rowwise() + centre.transpose();
   result.metrics = compare_to_rig(animation.rest, animation.poses, result.rig);
   return result;
+}
+
+FitResult fit_to_error(const Animation& animation, const FitOptions& options, double target, int max_handles,
+                       std::vector<HandleSearchStep>* steps, const ProgressCallback& progress) {
+  if (!(target > 0))
+    throw Error(ErrorCode::InvalidArgument, "the target error must be positive (got " + std::to_string(target) + ")");
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  int top = std::min(n, 3 * P + 1);
+  if (max_handles > 0) top = std::min(top, max_handles);
+  top = std::max(top, 1);
+  std::map<int, FitResult> fits;
+  auto run = [&](int H) -> const FitResult& {
+    if (auto it = fits.find(H); it != fits.end()) return it->second;
+    FitOptions o = options;
+    o.handles = H;
+    const auto started = std::chrono::steady_clock::now();
+    FitResult r = fit(animation, o, progress);
+    if (steps)
+      steps->push_back({H, r.metrics.e_rms,
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count()});
+    return fits.emplace(H, std::move(r)).first->second;
+  };
+  auto meets = [&](int H) { return run(H).metrics.e_rms <= target; };
+  auto stopped = [&](int H) { return run(H).stopped_early; };
+  // Doubling: lo misses (0: none tried), hi meets.
+  int lo = 0, hi = std::min(2, top);
+  while (!meets(hi) && !stopped(hi) && hi < top) lo = hi, hi = std::min(top, 2 * hi);
+  if (!meets(hi)) {
+    FitResult r = run(hi);
+    r.warnings.push_back("no handle count up to " + std::to_string(hi) + " reaches E_RMS " + std::to_string(target) +
+                         ": kept the fit with " + std::to_string(hi) + " handles (E_RMS " +
+                         std::to_string(r.metrics.e_rms) + ")");
+    return r;
+  }
+  while (hi - lo > 1 && !stopped(hi)) {
+    const int mid = lo + (hi - lo) / 2;
+    (meets(mid) ? hi : lo) = mid;
+  }
+  return run(hi);
 }
 
 }  // namespace hyperskin

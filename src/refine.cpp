@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "detail/refiner.h"
+#include "detail/skinning_systems.h"
 
 namespace hyperskin {
 
@@ -48,6 +49,26 @@ void solve_weights(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, co
   Refiner refiner(animation, start, options);
   refiner.weights();
   weights = refiner.rig(false).weights;
+}
+
+Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& weights) {
+  const int n = static_cast<int>(rest.rows()), P = static_cast<int>(poses.rows() / 3), H = static_cast<int>(weights.cols());
+  if (rest.cols() != 3 || poses.cols() != n || poses.rows() != 3 * P || weights.rows() != n || H < 1)
+    throw Error(ErrorCode::InvalidArgument, "solve_transforms: the sizes of rest, poses and weights disagree");
+  // Centred rest positions: T' acts on v − c, so T = [A | t' − A c].
+  const Eigen::RowVector3d c = 0.5 * (rest.colwise().minCoeff() + rest.colwise().maxCoeff());
+  Eigen::MatrixXd vbar(4, n);
+  vbar.topRows<3>() = (rest.rowwise() - c).transpose();
+  vbar.row(3).setOnes();
+  Eigen::MatrixXd transforms = detail::solve_transforms(vbar, poses, weights.transpose(), {});
+  for (int p = 0; p < P; ++p)
+    for (int j = 0; j < H; ++j) {
+      Eigen::Matrix<double, 3, 4> t = transform_at(transforms, p, j);
+      t.col(3) -= t.leftCols<3>() * c.transpose();
+      set_transform_at(transforms, p, j, t);
+    }
+  return transforms;
 }
 
 RefineResult refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options,

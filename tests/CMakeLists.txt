@@ -14,7 +14,8 @@ function(hyperskin_test name)
 endfunction()
 
 foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test scene_test fit_test simplex_test
-    closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test html_report_test)
+    closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test html_report_test
+    quantize_test hsk_test compress_test)
   hyperskin_test(${t})
 endforeach()
 
@@ -36,6 +37,9 @@ target_include_directories(simplex_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 # report.json and the HTML report's data are parsed back.
 target_link_libraries(rig_io_test PRIVATE nlohmann_json::nlohmann_json)
 target_link_libraries(html_report_test PRIVATE nlohmann_json::nlohmann_json)
+# The .hsk tests make checksums right again, to reach the checks behind them.
+target_link_libraries(hsk_test PRIVATE ZLIB::ZLIB)
+target_compile_definitions(hsk_test PRIVATE HYPERSKIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # glTF export: reads the files back with tinygltf, and runs the Khronos validator (tools/gltf-validate, installed by
 # scripts/install-deps.sh) with node; that case skips itself when node or the validator is missing.

@@ -4,6 +4,7 @@
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/io/animation.h>
+#include <hyperskin/io/hsk.h>
 #include <hyperskin/io/html_report.h>
 #include <hyperskin/io/rig.h>
 #include <hyperskin/skinning.h>
@@ -179,6 +180,63 @@ TEST_F(Cli, FitReportAndTheReportCommandWriteTheHtmlReport) {
   r = run("report" + inputs + " --rig " + q(out) + " -o " + q(dir_ / "missing/page.html"));
   EXPECT_EQ(r.code, 4) << r.err;
   EXPECT_NE(r.err.find("missing"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, CompressAndDecompressRoundTripWithinTheBudget) {
+  const std::string inputs = " --rest " + q(dir_ / "anim/rest.obj") + " " + q(dir_ / "anim/poses");
+  const fs::path file = dir_ / "anim.hsk";
+  RunResult r = run("compress -q" + inputs + " --bpvf 8 -o " + q(file));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const int n = 48 * 24, P = 5;
+  EXPECT_LE(8.0 * fs::file_size(file) / (n * P), 8.0);
+  r = run("decompress " + q(file) + " --rest " + q(dir_ / "anim/rest.obj") + " -o " + q(dir_ / "decoded") + " " +
+          q(dir_ / "anim/poses"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("bpvf"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("against the original now"), std::string::npos) << r.err;
+  // The decoded poses, under the input's names, are the file's rig skinned.
+  const hyperskin::io::HskFile decoded = hyperskin::io::read_hsk(file.string());
+  const auto rest = hyperskin::io::read_obj((dir_ / "anim/rest.obj").string());
+  const Eigen::MatrixXd poses = hyperskin::skin(rest.vertices, decoded.rig());
+  for (int p = 0; p < P; ++p) {
+    const std::string name = decoded.pose_names[p];
+    EXPECT_TRUE(fs::exists(dir_ / "anim/poses" / (name + ".obj"))) << name;
+    const auto obj = hyperskin::io::read_obj((dir_ / "decoded" / (name + ".obj")).string());
+    EXPECT_LT((obj.vertices - poses.middleRows(3 * p, 3).transpose()).cwiseAbs().maxCoeff(), 1e-6) << name;
+    EXPECT_EQ(obj.faces, rest.faces);
+  }
+
+  // Errors: one mode only, an output, a budget that can be met; no file, no half-written output.
+  EXPECT_EQ(run("compress -q" + inputs + " --bpvf 8 --target-error 1 -o " + q(dir_ / "x.hsk")).code, 2);
+  EXPECT_EQ(run("compress -q" + inputs + " --bpvf 8").code, 2);
+  r = run("compress -q" + inputs + " --bpvf 0.01 -o " + q(dir_ / "x.hsk"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("too small"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "x.hsk"));
+  std::ofstream(dir_ / "bad.hsk") << "not a rig";
+  r = run("decompress " + q(dir_ / "bad.hsk") + " --rest " + q(dir_ / "anim/rest.obj") + " -o " + q(dir_ / "d2"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("bad.hsk"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "d2"));
+  ASSERT_EQ(run("example -q " + q(dir_ / "other") + " --bones 3 --poses 5 --rings 10").code, 0);
+  r = run("decompress " + q(file) + " --rest " + q(dir_ / "other/rest.obj") + " -o " + q(dir_ / "d3"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("vertices"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, FitTargetErrorChoosesTheHandleCountAndRecordsTheSearch) {
+  const std::string inputs = " --rest " + q(dir_ / "anim/rest.obj") + " " + q(dir_ / "anim/poses");
+  const fs::path out = dir_ / "rig";
+  RunResult r = run("fit" + inputs + " --target-error 0.01 -o " + q(out));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("handles reach E_RMS"), std::string::npos) << r.err;
+  const std::string report = hyperskin::test::read_text(out / "report.json");
+  EXPECT_NE(report.find("\"handle_search\""), std::string::npos);
+  EXPECT_NE(report.find("\"chosen_handles\": 3"), std::string::npos) << "the example has 3 bones";
+  EXPECT_EQ(run("fit -q" + inputs + " --target-error 0.01 -H 4 -o " + q(dir_ / "r2")).code, 2);
+  r = run("fit -q" + inputs + " -o " + q(dir_ / "r3"));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--handles is required"), std::string::npos) << r.err;
 }
 
 TEST_F(Cli, TimeLimitWritesTheBestRigSoFarWithAWarning) {

@@ -109,4 +109,21 @@ struct FitResult {
 ///         animation, sizes that disagree or non-finite data; Error(Numerical) if the solve fails.
 FitResult fit(const Animation& animation, const FitOptions& options = {}, const ProgressCallback& progress = {});
 
+/// One fit of fit_to_error's search.
+struct HandleSearchStep {
+  int handles = 0;
+  double e_rms = 0;
+  double seconds = 0;
+};
+
+/// The fit with the fewest handles whose E_RMS is at most `target` (options.handles is ignored): doubling from 2,
+/// then bisection between the last count that missed and the first that met it, each a full fit, up to
+/// min(3P + 1, N, max_handles) handles (max_handles 0: no limit beyond those). If no count meets the target, the
+/// fit with the most handles, with a warning.
+/// @param[out] steps     optional: every fit, in the order run
+/// @param[in]  progress  receives every fit's events
+/// @throws as fit(), and Error(InvalidArgument) if target is not positive.
+FitResult fit_to_error(const Animation& animation, const FitOptions& options, double target, int max_handles = 0,
+                       std::vector<HandleSearchStep>* steps = nullptr, const ProgressCallback& progress = {});
+
 }  // namespace hyperskin

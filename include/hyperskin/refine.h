@@ -106,6 +106,16 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
 void solve_weights(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
                    int max_influences, Eigen::MatrixXd& weights);
 
+/// The affine transforms given the weights alone (step 1 of a pass, without rigid): the least-squares transforms for
+/// these weights (solved about the rest pose's bounding-box centre, so that coordinates far from the origin stay well
+/// conditioned).
+/// @param[in] rest     N by 3 rest positions
+/// @param[in] poses    3P by N deformed positions
+/// @param[in] weights  N by H
+/// @return 12P by H transforms (the Rig layout)
+Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
+                                 const Eigen::MatrixXd& weights);
+
 /// The closest rotation to a 3 by 3 matrix (polar decomposition by SVD; det = +1).
 Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& m);
 

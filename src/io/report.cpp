@@ -106,6 +106,12 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
       {"warnings", result.warnings},
       {"metrics", metrics_object(result.metrics, rig, n, P)}};
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
+  if (run.target_error > 0) {
+    json steps = json::array();
+    for (const HandleSearchStep& s : run.handle_search)
+      steps.push_back({{"handles", s.handles}, {"e_rms", s.e_rms}, {"seconds", s.seconds}});
+    report["handle_search"] = {{"target_error", run.target_error}, {"fits", steps}, {"chosen_handles", rig.num_handles()}};
+  }
   if (!run.outputs.empty()) report["outputs"] = run.outputs;
   if (!run.gltf.empty()) {
     json gltf = {{"file", run.gltf},

@@ -29,6 +29,9 @@ struct RunInfo {
   bool gltf_root_joint = true;
   Metrics gltf_metrics;
   double frames_per_second = 0;  ///< the glTF animation's frame rate (0: it uses the input's times)
+  /// With a target error instead of a handle count (fit_to_error): the target and every fit of the search.
+  double target_error = 0;
+  std::vector<HandleSearchStep> handle_search;
 };
 
 /// The metrics of a rig against an animation as a JSON object (E_RMS, each pose's E_RMS, statistics of the per-vertex
