@@ -95,12 +95,19 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     if (args.target_error > 0) {
       run.target_error = args.target_error;
       result = fit_to_error(animation, options, args.target_error, args.max_handles, &run.handle_search, callback);
+      auto short_number = [](double v) {
+        char text[32];
+        std::snprintf(text, sizeof text, "%.4g", v);
+        return std::string(text);
+      };
       std::string tried;
       for (const HandleSearchStep& s : run.handle_search)
-        tried += (tried.empty() ? "" : ", ") + std::to_string(s.handles) + " (" + format_option_value(s.e_rms) + ")";
-      printer.line("hyperskin: " + std::to_string(result.rig.num_handles()) + " handles reach E_RMS " +
-                   format_option_value(result.metrics.e_rms) + " (target " + format_option_value(args.target_error) +
-                   "); tried H (E_RMS): " + tried);
+        tried += (tried.empty() ? "" : ", ") + std::to_string(s.handles) + " (" + short_number(s.e_rms) + ")";
+      const bool reached = result.metrics.e_rms <= args.target_error;
+      printer.line("hyperskin: " + std::to_string(result.rig.num_handles()) + " handles " +
+                   (reached ? "reach" : "(the most tried) give") + " E_RMS " + short_number(result.metrics.e_rms) +
+                   (reached ? " (target " : ", above the target ") + format_option_value(args.target_error) +
+                   (reached ? ")" : "") + "; tried H (E_RMS): " + tried);
     } else {
       result = fit(animation, options, callback);
     }

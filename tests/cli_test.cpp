@@ -234,6 +234,11 @@ TEST_F(Cli, FitTargetErrorChoosesTheHandleCountAndRecordsTheSearch) {
   EXPECT_NE(report.find("\"handle_search\""), std::string::npos);
   EXPECT_NE(report.find("\"chosen_handles\": 3"), std::string::npos) << "the example has 3 bones";
   EXPECT_EQ(run("fit -q" + inputs + " --target-error 0.01 -H 4 -o " + q(dir_ / "r2")).code, 2);
+  // A target that --max-handles cannot reach: the rig with the most handles, said so.
+  r = run("fit" + inputs + " --target-error 0.01 --max-handles 2 -o " + q(dir_ / "r4"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("2 handles (the most tried) give E_RMS"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("warning:"), std::string::npos) << r.err;
   r = run("fit -q" + inputs + " -o " + q(dir_ / "r3"));
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("--handles is required"), std::string::npos) << r.err;
