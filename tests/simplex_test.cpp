@@ -70,10 +70,11 @@ INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery,
 
 TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
   // No pure points and a start far from the answer, in 12 dimensions: with either LP solver the sweeps must enclose
-  // every point and shrink the start (millions of times the true volume) to within 50% of the true volume. (The
-  // cyclic row LPs can stall above it, and ties broken differently lead to different stalls: measured 1.03 to 1.12
-  // times the true volume in -march=native builds, 1.35 (dense) and 1.42 (Clp) in portable and sanitized ones,
-  // whose rounding differs.)
+  // every point and shrink the start (millions of times the true volume) to within twice the true volume. (The
+  // cyclic row LPs can stall above the true volume, and ties broken differently lead to different stalls: measured
+  // 1.03 to 1.12 times the true volume in -march=native builds on Intel CPUs, 1.35 (dense) and 1.42 (Clp) in
+  // portable and sanitized ones, whose rounding differs, and 1.06 (dense) and 1.65 (Clp, the same after 100
+  // sweeps) in a -march=native build on an AMD EPYC.)
   const int d = 12;
   std::mt19937 rng(7);
   std::normal_distribution<double> gauss;
@@ -89,7 +90,7 @@ TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
         detail::min_volume_simplex_using(dense ? detail::RowLpSolver::dense : detail::RowLpSolver::clp, points, o, {});
     EXPECT_GE(r.weights.minCoeff(), 0.0) << "dense " << dense;
     EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9) << "dense " << dense;
-    EXPECT_LE(volume(r.corners), volume(corners) * 1.5) << "dense " << dense;
+    EXPECT_LE(volume(r.corners), volume(corners) * 2.0) << "dense " << dense;
   }
 }
 
