@@ -25,6 +25,12 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
 
+std::string seconds_text(double seconds) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.1f s", seconds);
+  return text;
+}
+
 /// "123.4 kB" style sizes, decimal as the file managers show them.
 std::string size_text(size_t bytes) {
   char text[32];
@@ -85,8 +91,7 @@ int run_compress(const CompressArgs& args, const CommonArgs& common) {
       sweep->commit();
       if (common.verbosity != Verbosity::quiet)
         printer.line("hyperskin: wrote " + args.sweep + ": " + std::to_string(trials.size()) + " points of " +
-                     std::to_string(counts.size()) + " handle counts in " + format_option_value(seconds_since(started)) +
-                     " s");
+                     std::to_string(counts.size()) + " handle counts in " + seconds_text(seconds_since(started)));
       return static_cast<int>(kOk);
     }
 
