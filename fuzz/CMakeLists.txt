@@ -14,3 +14,4 @@ foreach(target fuzz_obj fuzz_npy fuzz_dmat fuzz_skin_txt fuzz_rig fuzz_point_cac
   target_compile_options(${target} PRIVATE ${HYPERSKIN_WARNINGS} -fsanitize=fuzzer)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer)
 endforeach()
+target_link_libraries(fuzz_hsk PRIVATE ZLIB::ZLIB)  # fixes the checksum of mutated files
