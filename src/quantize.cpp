@@ -23,6 +23,26 @@ QuantizedWeights empty_weights(int n, int H, int bits) {
   return out;
 }
 
+/// Integers summing to Q from values that sum to Q: each rounded down, and the units left over given to the largest
+/// remainders (ties: the earlier value).
+std::vector<int64_t> round_largest_remainders(const std::vector<double>& scaled, int64_t Q) {
+  const int m = static_cast<int>(scaled.size());
+  std::vector<int64_t> q(m);
+  std::vector<double> remainder(m);
+  int64_t left = Q;
+  for (int k = 0; k < m; ++k) {
+    const double base = std::floor(scaled[k]);
+    q[k] = static_cast<int64_t>(base);
+    remainder[k] = scaled[k] - base;
+    left -= q[k];
+  }
+  std::vector<int> order(m);
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return remainder[a] > remainder[b]; });
+  for (int k = 0; left > 0; ++k, --left) ++q[order[k % m]];
+  return q;
+}
+
 /// Stores vertex i's integers (H of them, summing to Q): all but the last handle's.
 void store(QuantizedWeights& out, int i, const std::vector<int64_t>& q) {
   for (int j = 0; j + 1 < out.handles; ++j) out.values[static_cast<size_t>(j) * out.vertices + i] = static_cast<int32_t>(q[j]);
@@ -57,24 +77,11 @@ QuantizedWeights quantize_weights(const Eigen::MatrixXd& weights, int bits) {
   const int n = static_cast<int>(weights.rows()), H = static_cast<int>(weights.cols());
   const int64_t Q = (int64_t(1) << bits) - 1;
   QuantizedWeights out = empty_weights(n, H, bits);
-  std::vector<double> remainder(H);
-  std::vector<int> order(H);
-  std::vector<int64_t> q(H);
+  std::vector<double> scaled(H);
   for (int i = 0; i < n; ++i) {
     const double sum = std::max(weights.row(i).sum(), 1e-300);
-    int64_t left = Q;
-    for (int j = 0; j < H; ++j) {
-      const double scaled = std::max(0.0, weights(i, j)) / sum * static_cast<double>(Q);
-      const double base = std::floor(scaled);
-      q[j] = static_cast<int64_t>(base);
-      remainder[j] = scaled - base;
-      left -= q[j];
-    }
-    // The units that rounding down left over go to the largest remainders (ties: the lower handle).
-    std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return remainder[a] > remainder[b]; });
-    for (int k = 0; left > 0; ++k, --left) ++q[order[k % H]];
-    store(out, i, q);
+    for (int j = 0; j < H; ++j) scaled[j] = std::max(0.0, weights(i, j)) / sum * static_cast<double>(Q);
+    store(out, i, round_largest_remainders(scaled, Q));
   }
   return out;
 }
@@ -134,21 +141,11 @@ QuantizedWeights quantize_weights(const Eigen::MatrixXd& weights, int bits, cons
         Eigen::VectorXd plain(m);
         {
           const double total = std::max(weights.row(i).sum(), 1e-300);
-          std::vector<double> scaled(m + 1), remainder(m + 1);
-          int64_t left = Q;
-          for (int k = 0; k <= m; ++k) {
-            const int j = k < m ? support[k] : reference;
-            scaled[k] = std::max(0.0, weights(i, j)) / total * static_cast<double>(Q);
-            remainder[k] = scaled[k] - std::floor(scaled[k]);
-            left -= static_cast<int64_t>(std::floor(scaled[k]));
-          }
-          std::vector<int> order(m + 1);
-          std::iota(order.begin(), order.end(), 0);
-          std::stable_sort(order.begin(), order.end(), [&](int x1, int x2) { return remainder[x1] > remainder[x2]; });
-          std::vector<double> rounded(m + 1);
-          for (int k = 0; k <= m; ++k) rounded[k] = std::floor(scaled[k]);
-          for (int k = 0; left > 0; ++k, --left) rounded[order[k % (m + 1)]] += 1;
-          for (int k = 0; k < m; ++k) plain[k] = rounded[k];
+          std::vector<double> scaled(m + 1);
+          for (int k = 0; k <= m; ++k)
+            scaled[k] = std::max(0.0, weights(i, k < m ? support[k] : reference)) / total * static_cast<double>(Q);
+          const std::vector<int64_t> rounded = round_largest_remainders(scaled, Q);
+          for (int k = 0; k < m; ++k) plain[k] = static_cast<double>(rounded[k]);
         }
         if ((R * (plain - x)).squaredNorm() < (R * (y - x)).squaredNorm()) y = plain;
         for (int k = 0; k < m; ++k) q[support[k]] = static_cast<int64_t>(y[k]);
