@@ -311,3 +311,126 @@ TEST_F(DegenerateFit, VeryManyHandlesForASmallMesh) {
   EXPECT_EQ(r.rig.weights.cols(), 20);
   EXPECT_LT(r.metrics.e_rms, 1e-3);
 }
+
+// Exact rigs of many kinds (issue 17): an animation that is exactly linear blend skinning with rigid bones, fitted
+// with the true bone count and the default options, must come back to E_RMS < 1e-3.
+namespace {
+
+SyntheticAnimation rigid_tube(int handles, int poses, unsigned seed, int rings, double max_angle = 0.6,
+                              double cutoff = 0.0) {
+  SyntheticOptions so;
+  so.handles = handles;
+  so.poses = poses;
+  so.rings = rings;
+  so.segments = 16;
+  so.affine = 0.0;
+  so.seed = seed;
+  so.max_angle = max_angle;
+  so.weight_cutoff = cutoff;
+  return make_synthetic_animation(so);
+}
+
+/// The pieces side by side along y (3 tube radii apart), each with its own bones: one mesh of several components.
+Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
+  Animation all;
+  const int P = parts[0].animation.num_poses();
+  int n = 0, f = 0;
+  for (const SyntheticAnimation& s : parts) n += s.animation.num_vertices(), f += static_cast<int>(s.animation.faces.rows());
+  all.rest.resize(n, 3);
+  all.faces.resize(f, 3);
+  all.poses.resize(3 * P, n);
+  int at = 0, face_at = 0;
+  for (size_t k = 0; k < parts.size(); ++k) {
+    const Animation& a = parts[k].animation;
+    const int m = a.num_vertices(), g = static_cast<int>(a.faces.rows());
+    all.rest.middleRows(at, m) = a.rest;
+    all.rest.middleRows(at, m).col(1).array() += 3.0 * static_cast<double>(k);
+    all.faces.middleRows(face_at, g) = a.faces.array() + at;
+    all.poses.middleCols(at, m) = a.poses;
+    for (int p = 0; p < P; ++p) all.poses.block(3 * p + 1, at, 1, m).array() += 3.0 * static_cast<double>(k);
+    at += m;
+    face_at += g;
+  }
+  return all;
+}
+
+double exact_fit_error(const Animation& a, int handles, bool rigid = false, int max_influences = 0) {
+  FitOptions fo;
+  fo.handles = handles;
+  fo.refine.rigid = rigid;
+  fo.refine.max_influences = max_influences;
+  const FitResult r = fit(a, fo);
+  expect_valid_weights(r.rig.weights);
+  return r.metrics.e_rms;
+}
+
+/// 8 bones, every vertex on its 4 largest true weights (renormalised), and the poses skinned with that rig.
+Animation four_influences() {
+  SyntheticAnimation s = rigid_tube(8, 40, 27, 40);
+  Rig rig = s.truth;
+  for (int i = 0; i < rig.weights.rows(); ++i) {
+    Eigen::VectorXd w = rig.weights.row(i).transpose();
+    std::vector<int> order(w.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return w(a) > w(b); });
+    for (size_t k = 4; k < order.size(); ++k) w(order[k]) = 0;
+    rig.weights.row(i) = w.transpose() / w.sum();
+  }
+  Animation a = s.animation;
+  a.poses = skin(a.rest, rig);
+  return a;
+}
+
+}  // namespace
+
+TEST(ExactRig, SeveralPiecesWithTheirOwnBones) {
+  // A 4-bone character of 3 separate pieces (2 + 1 + 1 bones), 480 vertices, 60 poses: the issue's case.
+  const Animation a = side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)});
+  EXPECT_LT(exact_fit_error(a, 4), 1e-3);
+}
+
+TEST(ExactRig, FewBones) {
+  const SyntheticAnimation s = rigid_tube(2, 20, 24, 24);
+  EXPECT_LT(exact_fit_error(s.animation, 2), 1e-3);
+  EXPECT_LT(exact_fit_error(s.animation, 2, true), 1e-3);
+}
+
+TEST(ExactRig, BonesThatMoveLittle) {
+  const SyntheticAnimation s = rigid_tube(4, 30, 25, 24, 0.05);  // at most 0.05 rad (3°)
+  EXPECT_LT(exact_fit_error(s.animation, 4), 1e-3);
+}
+
+TEST(ExactRig, BoneThatMovesInFewPoses) {
+  // Bone 3 follows bone 2 in the first 27 of 30 poses and has its own motion only in the last 3.
+  SyntheticAnimation s = rigid_tube(4, 30, 26, 24, 0.6, 0.1);
+  Rig rig = s.truth;
+  for (int p = 0; p < 27; ++p) rig.transforms.block(12 * p, 3, 12, 1) = rig.transforms.block(12 * p, 2, 12, 1);
+  Animation a = s.animation;
+  a.poses = skin(a.rest, rig);
+  EXPECT_LT(exact_fit_error(a, 4), 1e-3);
+}
+
+TEST(ExactRig, FourInfluences) { EXPECT_LT(exact_fit_error(four_influences(), 8), 1e-3); }
+
+TEST(ExactRig, DenseWeights) {
+  const SyntheticAnimation s = rigid_tube(6, 30, 28, 48);  // every bone influences every vertex
+  EXPECT_LT(exact_fit_error(s.animation, 6), 1e-3);
+}
+
+// Known to fail (issue 17, left open): the rigid refinement does not reach an exact rigid rig. Measured: the three
+// pieces with --rigid 1.09e-3, the four-influence rig with --rigid -K 4 1.47e-2 (the default affine fit of both
+// < 1e-5). Step 3's corners are not the true bones when no vertex moves with one bone alone, so none of the rigid
+// starts is exact, and the alternation converges too slowly to get there. Enable once fixed.
+TEST(ExactRig, DISABLED_RigidRefinementRecoversExactRigs) {
+  const Animation pieces =
+      side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)});
+  EXPECT_LT(exact_fit_error(pieces, 4, true), 1e-3);
+  EXPECT_LT(exact_fit_error(four_influences(), 8, true, 4), 1e-3);
+}
+
+// Known to fail (issue 17, left open): 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices,
+// 30 poses). Step 2 converges very slowly there: E_RMS 0.50 by default, 0.15 after 2714 iterations with
+// --flat-tol 1e-6; the start trials and start fractions do not help (0.50–6.9). With 20 or 48 rings it is exact.
+TEST(ExactRig, DISABLED_DenseWeightsOnAShortTube) {
+  EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 8, 10).animation, 6), 1e-3);
+}

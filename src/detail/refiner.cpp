@@ -40,16 +40,34 @@ Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptio
 }
 
 double Refiner::squared_error() const {
+  // A block of mostly non-zero weights is skinned by the shared kernel (one matrix product); a sparse one vertex by
+  // vertex over its non-zero weights only (the transforms applied to v̄_i first, then blended): with K influences
+  // that is K/H of the dense work.
   return parallel_block_sum<double>(
       n_, kVertexBlock, [] { return 0.0; },
       [&](int b, int e, double& out) {
-        const Eigen::MatrixXd skinned = skin_block(transforms_, coords_.middleCols(b, e - b),
-                                                   [&](Eigen::Index k) { return vbar_.col(b + k).head<3>(); });
-        for (int i = b; i < e; ++i)
-          for (int r = 0; r < 3 * P_; ++r) {
-            const double d = skinned(r, i - b) - poses_(r, i);
-            out += d * d;
+        const int rows = 3 * P_;
+        const auto block = coords_.middleCols(b, e - b);
+        if (3 * (block.array() != 0).count() > block.size()) {
+          const Eigen::MatrixXd skinned =
+              skin_block(transforms_, block, [&](Eigen::Index k) { return vbar_.col(b + k).head<3>(); });
+          out += (skinned - poses_.middleCols(b, e - b)).squaredNorm();
+          return;
+        }
+        thread_local Eigen::VectorXd skinned;  // kept from block to block
+        skinned.resize(rows);
+        for (int i = b; i < e; ++i) {
+          skinned.setZero();
+          const Eigen::Vector4d v = vbar_.col(i);
+          for (int j = 0; j < H_; ++j) {
+            const double w = coords_(j, i);
+            if (w == 0) continue;
+            // Handle j's transforms as 4 by 3P: column r is row r of every pose's 3 by 4.
+            const Eigen::Map<const Eigen::Matrix<double, 4, Eigen::Dynamic>> t(transforms_.col(j).data(), 4, rows);
+            skinned.noalias() += t.transpose() * (w * v);
           }
+          out += (skinned - poses_.col(i)).squaredNorm();
+        }
       });
 }
 
@@ -99,48 +117,69 @@ void Refiner::rigid_start(int rounds, bool from_weights) {
 }
 
 void Refiner::rigid_transforms() {
-  // Every handle's vertices and their weights, contiguous, and its moments M_j = Σ_i w_i² v̄_i v̄_iᵀ (4 by 4); all
-  // shared by the poses.
-  std::vector<std::vector<int>> users(H_);
-  std::vector<std::vector<double>> user_weights(H_);
-  std::vector<Eigen::Matrix4d> moments(H_, Eigen::Matrix4d::Zero());
-  for (int i = 0; i < n_; ++i)
+  // Handle j's Procrustes problem needs, per pose, S_j = Σ_i (v'_i − rec_i) x_iᵀ with x_i = W(i,j) v̄_i and rec_i the
+  // current reconstruction. Expanding rec_i = Σ_k W(i,k) T_k v̄_i gives S_j = B_j − Σ_k T_k C_kj, with
+  //   B_j = Σ_i v'_i x_iᵀ (3 by 4, per pose)  and  C_kj = Σ_i W(i,k) W(i,j) v̄_i v̄_iᵀ (4 by 4, the same for all poses),
+  // so a pose's handle-by-handle sweep costs O(pairs of handles that share a vertex), not O(N): both are summed once.
+  // Each vertex's support (its non-zero weights), as lists.
+  std::vector<int> offsets(n_ + 1, 0), handle;
+  std::vector<double> weight;
+  for (int i = 0; i < n_; ++i) {
     for (int j = 0; j < H_; ++j)
-      if (coords_(j, i) > 0) {
-        const double w = coords_(j, i);
-        users[j].push_back(i);
-        user_weights[j].push_back(w);
-        moments[j].noalias() += (w * w) * vbar_.col(i) * vbar_.col(i).transpose();
+      if (coords_(j, i) > 0) handle.push_back(j), weight.push_back(coords_(j, i));
+    offsets[i + 1] = static_cast<int>(handle.size());
+  }
+  std::vector<std::vector<int>> users(H_);
+  for (int i = 0; i < n_; ++i)
+    for (int s = offsets[i]; s < offsets[i + 1]; ++s) users[handle[s]].push_back(i);
+  // Handle j's row of C (its neighbours k and C_kj) and its B for every pose (3 by 4P: pose p in columns 4p..4p+3).
+  std::vector<std::vector<int>> neighbours(H_);
+  std::vector<std::vector<Eigen::Matrix4d>> moments(H_);
+  std::vector<Eigen::MatrixXd> targets(H_);  // handle j's B for every pose: 3P by 4, rows 3p..3p+2 are pose p's
+  parallel_blocks(H_, 1, [&](int j, int) {
+    std::vector<Eigen::Matrix4d> row(H_, Eigen::Matrix4d::Zero());
+    std::vector<char> shared(H_, 0);
+    const int count = static_cast<int>(users[j].size());
+    targets[j].setZero(3 * P_, 4);
+    // B_j = Σ_i v'_i x_iᵀ as matrix products over chunks of users (gathered: the users' x_iᵀ and v'_i).
+    const int chunk = std::min(count, 256);
+    Eigen::MatrixXd scaled(chunk, 4), targets_in(3 * P_, chunk);
+    for (int begin = 0; begin < count; begin += chunk) {
+      const int size = std::min(chunk, count - begin);
+      for (int u = 0; u < size; ++u) {
+        const int i = users[j][begin + u];
+        const Eigen::Vector4d v = vbar_.col(i);
+        const Eigen::Vector4d x = coords_(j, i) * v;
+        const Eigen::Matrix4d xv = x * v.transpose();
+        for (int s = offsets[i]; s < offsets[i + 1]; ++s) {
+          row[handle[s]].noalias() += weight[s] * xv;
+          shared[handle[s]] = 1;
+        }
+        scaled.row(u) = x.transpose();
+        targets_in.col(u) = poses_.col(i);
       }
+      targets[j].noalias() += targets_in.leftCols(size) * scaled.topRows(size);
+    }
+    for (int k = 0; k < H_; ++k)
+      if (shared[k]) neighbours[j].push_back(k), moments[j].push_back(row[k]);
+  });
   parallel_blocks(P_, 1, [&](int p, int) {
-    // target: pose p's positions, rec: its current reconstruction (both 3 by N, contiguous).
-    const Eigen::Matrix3Xd target = poses_.middleRows(3 * p, 3);
-    Eigen::Matrix3Xd rec = Eigen::Matrix3Xd::Zero(3, n_);
-    // Adds w_i · t v̄_i to rec for every vertex of handle j.
-    auto add = [&](int j, const Eigen::Matrix<double, 3, 4>& t) {
-      for (size_t u = 0; u < users[j].size(); ++u) {
-        const int i = users[j][u];
-        rec.col(i).noalias() += user_weights[j][u] * (t * vbar_.col(i));
-      }
-    };
-    for (int j = 0; j < H_; ++j) add(j, transform_at(transforms_, p, j));
     for (int j = 0; j < H_; ++j) {
       if (users[j].empty()) continue;
-      const Eigen::Matrix<double, 3, 4> old = transform_at(transforms_, p, j);
-      // Handle j should explain r_i = v'_i − rec_i + w_i T_j v̄_i, weighted by w_i = W(i,j):
-      // min Σ w_i² |R x_i + t − r_i / w_i|². Its sums Σ w_i r_i v̄_iᵀ = S + T_j M_j, with S = Σ w_i (v'_i − rec_i)
-      // v̄_iᵀ, and Σ w_i² v̄_i v̄_iᵀ = M_j.
-      Eigen::Matrix<double, 3, 4> sums = Eigen::Matrix<double, 3, 4>::Zero();
-      for (size_t u = 0; u < users[j].size(); ++u) {
-        const int i = users[j][u];
-        sums.noalias() += (user_weights[j][u] * (target.col(i) - rec.col(i))) * vbar_.col(i).transpose();
+      // sums = S_j + T_j C_jj = B_j − Σ_{k ≠ j} T_k C_kj: handle j explains r_i = v'_i − rec_i + W(i,j) T_j v̄_i,
+      // min Σ W(i,j)² |R v̄_i + t − r_i / W(i,j)|², whose sums are Σ W(i,j) r_i v̄_iᵀ = sums and C_jj.
+      Eigen::Matrix<double, 3, 4> sums = targets[j].middleRows<3>(3 * p);
+      const Eigen::Matrix4d* own = nullptr;
+      for (size_t t = 0; t < neighbours[j].size(); ++t) {
+        const int k = neighbours[j][t];
+        if (k == j)
+          own = &moments[j][t];
+        else
+          sums.noalias() -= transform_at(transforms_, p, k) * moments[j][t];
       }
-      sums.noalias() += old * moments[j];
-      const Eigen::Matrix4d& m = moments[j];
-      const Eigen::Matrix<double, 3, 4> next =
-          weighted_procrustes(m(3, 3), m.block<3, 1>(0, 3), sums.col(3), sums.leftCols<3>());
-      add(j, next - old);
-      set_transform_at(transforms_, p, j, next);
+      const Eigen::Matrix4d& m = *own;
+      set_transform_at(transforms_, p, j,
+                       weighted_procrustes(m(3, 3), m.block<3, 1>(0, 3), sums.col(3), sums.leftCols<3>()));
     }
   });
 }
@@ -148,6 +187,11 @@ void Refiner::rigid_transforms() {
 void Refiner::weights() {
   const VertexSystems systems(transforms_);
   const int K = options_.max_influences;
+  const bool limited = K > 0 && K < H_;
+  // With a limit, every vertex's unconstrained solution is kept as the next pass's start for it (see
+  // solve_vertex_weights); the limited weights are a poor one.
+  if (limited && dense_.cols() != n_) dense_ = coords_;
+  if (!limited) dense_.resize(0, 0);
   for (const std::vector<int>& members : colours_) {
     const int count = static_cast<int>(members.size());
     const bool contiguous = count == n_;
@@ -165,7 +209,7 @@ void Refiner::weights() {
         systems.compute(vbar_g, poses_g, 0, e - b, q_all, l_all);
       }
       Eigen::MatrixXd q(H_, H_);
-      Eigen::VectorXd l(H_), w(H_);
+      Eigen::VectorXd l(H_), w(H_), none;
       std::vector<int> all(H_);
       std::iota(all.begin(), all.end(), 0);
       for (int k = b; k < e; ++k) {
@@ -177,7 +221,7 @@ void Refiner::weights() {
           for (int t = graph_.offsets[i]; t < graph_.offsets[i + 1]; ++t) l += smooth_ * coords_.col(graph_.neighbors[t]);
         }
         w = coords_.col(i);
-        solve_vertex_weights(q, l, K, all, w);
+        solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
       }
     });

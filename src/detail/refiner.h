@@ -63,6 +63,7 @@ class Refiner {
   Eigen::MatrixXd transforms_;  // 12P by H
   Eigen::MatrixXd coords_;      // H by N: the weights, one column per vertex
   Eigen::MatrixXd vbar_;        // 4 by N homogeneous rest positions
+  Eigen::MatrixXd dense_;       // H by N: with a limit K, each vertex's last unconstrained weights (else empty)
   double diagonal_ = 0;  // of the animation's rest pose, for E_RMS
   double smooth_ = 0;    // λ_s in the objective's units
   Graph graph_;

@@ -1,36 +1,168 @@
 #include "simplex_qp.h"
 
-#include <Eigen/Cholesky>
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <numeric>
 
 namespace hyperskin::detail {
 
 double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
+  thread_local std::vector<int> support;  // kept from call to call (this runs several times per vertex and pass)
+  support.clear();
+  for (int a = 0; a < w.size(); ++a)
+    if (w(a) != 0) support.push_back(a);
   double value = 0;
-  for (int a = 0; a < w.size(); ++a) {
-    if (w(a) == 0) continue;
+  for (int a : support) {
     double row = 0;
-    for (int b = 0; b < w.size(); ++b)
-      if (w(b) != 0) row += q(b, a) * w(b);
+    for (int b : support) row += q(b, a) * w(b);
     value += w(a) * (row - 2 * l(a));
   }
   return value;
 }
 
+namespace {
+
+/// Factors a small symmetric positive definite A (m by m) in place: its Cholesky factor L in the lower triangle (the
+/// only part read). Plain loops: for the few weights of one vertex, a library factorisation's set-up costs more than
+/// the arithmetic. A non-positive pivot leaves non-finite values, which the callers reject.
+void cholesky_factor(Eigen::MatrixXd& a) {
+  const int m = static_cast<int>(a.rows());
+  for (int c = 0; c < m; ++c) {
+    double d = a(c, c);
+    for (int k = 0; k < c; ++k) d -= a(c, k) * a(c, k);
+    d = std::sqrt(d);
+    a(c, c) = d;
+    for (int r = c + 1; r < m; ++r) {
+      double v = a(r, c);
+      for (int k = 0; k < c; ++k) v -= a(r, k) * a(c, k);
+      a(r, c) = v / d;
+    }
+  }
+}
+
+/// Solves L Lᵀ X = B in place, L from cholesky_factor (m by m), B m by any.
+template <class Rhs>
+void cholesky_apply(const Eigen::MatrixXd& a, Rhs&& b) {
+  const int m = static_cast<int>(a.rows());
+  for (int col = 0; col < b.cols(); ++col) {
+    for (int r = 0; r < m; ++r) {  // L y = b
+      double v = b(r, col);
+      for (int k = 0; k < r; ++k) v -= a(r, k) * b(k, col);
+      b(r, col) = v / a(r, r);
+    }
+    for (int r = m - 1; r >= 0; --r) {  // Lᵀ x = y
+      double v = b(r, col);
+      for (int k = r + 1; k < m; ++k) v -= a(k, r) * b(k, col);
+      b(r, col) = v / a(r, r);
+    }
+  }
+}
+
+struct Candidate {
+  int handle;
+  double bound;  ///< at least the decrease of the objective that adding the handle can bring
+};
+
+/// For the greedy selection: given the QP optimum x on the handles `chosen` (objective `value`), an upper bound for
+/// each candidate j on the decrease that the QP on chosen ∪ {j} can bring. It is the decrease of the relaxation
+/// without w ≥ 0 (only Σw = 1): first to z, the sign-free optimum on `chosen`, then along the best direction that
+/// brings in j, which gains ν_j² / s_j, with ν_j = (Qz − ℓ)_j + λ_z the multiplier of j at z and s_j the curvature
+/// min over d (d_j = 1, Σd = 0, supported on chosen ∪ {j}) of dᵀQd, in closed form from Q_C⁻¹q_Cj and Q_C⁻¹1.
+/// A singular direction (s_j ≈ 0) gets an infinite bound, so that it is always tried.
+void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std::vector<int>& chosen, double value,
+                   std::vector<Candidate>& candidates) {
+  thread_local Eigen::MatrixXd factor, rhs;
+  thread_local Eigen::VectorXd z, e, y;
+  const int m = static_cast<int>(chosen.size());
+  y.resize(m);
+  factor.resize(m, m);
+  rhs.resize(m, 2);
+  double trace = 0;
+  for (int a = 0; a < m; ++a) {
+    for (int c = 0; c <= a; ++c) factor(a, c) = q(chosen[a], chosen[c]);
+    trace += factor(a, a);
+    rhs(a, 0) = l(chosen[a]);
+    rhs(a, 1) = 1.0;
+  }
+  factor.diagonal().array() += 1e-12 * trace / m + 1e-300;
+  cholesky_factor(factor);
+  // With Q_C = L Lᵀ and e = L⁻¹1, y_j = L⁻¹q_Cj: 1ᵀQ_C⁻¹1 = |e|², 1ᵀQ_C⁻¹q_Cj = e·y_j, q_CjᵀQ_C⁻¹q_Cj = |y_j|², so
+  // each candidate needs one forward substitution.
+  auto forward = [&](auto& v) {  // v ← L⁻¹v
+    for (int r = 0; r < m; ++r) {
+      double t = v(r);
+      for (int k = 0; k < r; ++k) t -= factor(r, k) * v(k);
+      v(r) = t / factor(r, r);
+    }
+  };
+  cholesky_apply(factor, rhs);  // Q_C⁻¹ℓ_C and Q_C⁻¹1
+  const double ones = rhs.col(1).sum();  // 1ᵀQ_C⁻¹1
+  const double lambda = (rhs.col(0).sum() - 1.0) / ones;
+  z = rhs.col(0) - lambda * rhs.col(1);
+  e.setOnes(m);
+  forward(e);
+  double z_value = 0;
+  for (int a = 0; a < m; ++a) {
+    double row = 0;
+    for (int c = 0; c < m; ++c) row += q(chosen[a], chosen[c]) * z(c);
+    z_value += z(a) * (row - 2 * l(chosen[a]));
+  }
+  const double first = std::max(0.0, value - z_value);
+  const double slack = 1e-9 * (std::abs(value) + std::abs(z_value)) + 1e-300;  // rounding in the bound
+  for (Candidate& candidate : candidates) {
+    const int j = candidate.handle;
+    double nu = lambda - l(j);
+    for (int a = 0; a < m; ++a) {
+      y(a) = q(chosen[a], j);
+      nu += y(a) * z(a);
+    }
+    forward(y);
+    const double ey = e.head(m).dot(y.head(m)), yy = y.head(m).squaredNorm();
+    // d_C = −Q_C⁻¹(q_Cj + half_mu·1) with half_mu = (1 − e·y)/|e|², and s = q_jj − |y|² − half_mu·(e·y) + half_mu.
+    const double half_mu = (1.0 - ey) / ones;
+    const double s = q(j, j) - yy - half_mu * ey + half_mu;
+    const bool finite = std::isfinite(s) && std::isfinite(nu) && std::isfinite(first);
+    candidate.bound = finite && s > 1e-12 * (std::abs(q(j, j)) + 1e-300)
+                          ? (first + nu * nu / s) * (1 + 1e-6) + slack
+                          : std::numeric_limits<double>::infinity();
+  }
+}
+
+}  // namespace
+
 double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std::vector<int>& allowed,
-                  Eigen::VectorXd& w) {
-  const Eigen::VectorXd start = w;
-  const double start_value = qp_value(q, l, w);
-  const double scale = q.diagonal().maxCoeff() + l.cwiseAbs().maxCoeff() + 1e-300;
+                  Eigen::VectorXd& w, int entering) {
+  // Everything below touches the allowed weights only (the others are zero and stay so): the K-sparse candidates of
+  // solve_vertex_weights call this many times per vertex with a few allowed handles out of H.
+  thread_local std::vector<double> start;  // per-thread buffers, kept from call to call
+  thread_local std::vector<int> free, kept;
+  thread_local std::vector<char> is_free;
+  thread_local Eigen::MatrixXd qf, rhs;
+  thread_local Eigen::VectorXd y;
+  auto value_of = [&] {  // wᵀQw − 2ℓᵀw over the allowed weights
+    double value = 0;
+    for (int a : allowed) {
+      if (w(a) == 0) continue;
+      double row = 0;
+      for (int b : allowed) row += q(b, a) * w(b);
+      value += w(a) * (row - 2 * l(a));
+    }
+    return value;
+  };
+  start.resize(allowed.size());
+  double scale = 1e-300;
+  for (size_t k = 0; k < allowed.size(); ++k) {
+    const int j = allowed[k];
+    start[k] = w(j);
+    scale = std::max(scale, std::abs(q(j, j)) + std::abs(l(j)));
+  }
+  const double start_value = value_of();
   const double tolerance = 1e-11 * scale;
-  std::vector<int> free;
+  is_free.assign(w.size(), 0);
+  free.clear();
   for (int j : allowed)
-    if (w(j) > 0) free.push_back(j);
-  Eigen::MatrixXd qf;
-  Eigen::MatrixXd rhs;
-  Eigen::VectorXd y;
+    if (w(j) > 0 || j == entering) free.push_back(j), is_free[j] = 1;
   const int max_iterations = 3 * static_cast<int>(allowed.size()) + 10;
   for (int iteration = 0; iteration < max_iterations && !free.empty(); ++iteration) {
     // The equality-constrained minimiser on the free set: y = Q_F⁻¹(ℓ_F − λ1) with 1ᵀy = 1.
@@ -42,33 +174,36 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
     } else {
       qf.resize(m, m);
       rhs.resize(m, 2);
+      double trace = 0;
       for (int a = 0; a < m; ++a) {
-        for (int b = 0; b < m; ++b) qf(a, b) = q(free[a], free[b]);
+        for (int b = 0; b <= a; ++b) qf(a, b) = q(free[a], free[b]);  // cholesky_solve reads the lower triangle
+        trace += qf(a, a);
         rhs(a, 0) = l(free[a]);
         rhs(a, 1) = 1.0;
       }
-      qf.diagonal().array() += 1e-12 * qf.trace() / m + 1e-300;
-      Eigen::LLT<Eigen::MatrixXd> llt(qf);
-      llt.solveInPlace(rhs);
+      qf.diagonal().array() += 1e-12 * trace / m + 1e-300;
+      cholesky_factor(qf);
+      cholesky_apply(qf, rhs);
       lambda = (rhs.col(0).sum() - 1.0) / rhs.col(1).sum();
       y = rhs.col(0) - lambda * rhs.col(1);
     }
     if (y.minCoeff() >= 0) {
       for (int a = 0; a < m; ++a) w(free[a]) = y(a);
       // Optimal unless some zero weight has a negative multiplier ν_j = (Qw − ℓ)_j + λ: release the most negative.
-      int entering = -1;
+      int next = -1;
       double most_negative = -tolerance;
       for (int j : allowed) {
-        if (w(j) > 0 || std::find(free.begin(), free.end(), j) != free.end()) continue;
+        if (is_free[j] || w(j) > 0) continue;
         double g = -l(j) + lambda;
         for (int k : free) g += q(j, k) * w(k);
         if (g < most_negative) {
           most_negative = g;
-          entering = j;
+          next = j;
         }
       }
-      if (entering < 0) break;
-      free.push_back(entering);
+      if (next < 0) break;
+      free.push_back(next);
+      is_free[next] = 1;
     } else {
       // Step towards y until the first weight reaches zero; that weight leaves the free set.
       double alpha = 1.0;
@@ -83,89 +218,132 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
         }
       }
       for (int a = 0; a < m; ++a) w(free[a]) += alpha * (y(a) - w(free[a]));
-      std::vector<int> kept;
+      kept.clear();
       for (int a = 0; a < m; ++a) {
-        if (a == blocking || w(free[a]) <= 0)
+        if (a == blocking || w(free[a]) <= 0) {
           w(free[a]) = 0;
-        else
+          is_free[free[a]] = 0;
+        } else {
           kept.push_back(free[a]);
+        }
       }
       free.swap(kept);
     }
   }
   // Rounding in a nearly singular Q_F can drive every weight to zero (found by fuzz_fit): that is not feasible.
-  const double total = w.sum();
-  if (total > 0) w /= total;
-  const double value = qp_value(q, l, w);
-  if (!(total > 0) || !(value <= start_value) || !w.allFinite() || w.minCoeff() < 0) {
-    w = start;
+  double total = 0;
+  bool finite_and_non_negative = true;
+  for (int j : allowed) {
+    total += w(j);
+    finite_and_non_negative = finite_and_non_negative && std::isfinite(w(j)) && w(j) >= 0;
+  }
+  if (total > 0)
+    for (int j : allowed) w(j) /= total;
+  const double value = value_of();
+  if (!(total > 0) || !(value <= start_value) || !finite_and_non_negative) {
+    for (size_t k = 0; k < allowed.size(); ++k) w(allowed[k]) = start[k];
     return start_value;
   }
   return value;
 }
 
 void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences, std::vector<int>& all,
-                          Eigen::VectorXd& w) {
+                          Eigen::VectorXd& w, Eigen::Ref<Eigen::VectorXd> dense) {
   const int H = static_cast<int>(w.size());
-  auto support = [](const Eigen::VectorXd& x) {
-    std::vector<int> s;
-    for (int j = 0; j < x.size(); ++j)
-      if (x(j) > 0) s.push_back(j);
-    return s;
+  // Per-thread buffers, kept from vertex to vertex (this runs for every vertex in every pass).
+  thread_local std::vector<int> current_support, ranked, chosen, trial;
+  thread_local std::vector<Candidate> candidates;
+  thread_local Eigen::VectorXd best, x, xt, pick_x, gradient;
+  auto support_of = [](const Eigen::VectorXd& v, std::vector<int>& s) {
+    s.clear();
+    for (int j = 0; j < v.size(); ++j)
+      if (v(j) > 0) s.push_back(j);
   };
-  const std::vector<int> current_support = support(w);
-  Eigen::VectorXd dense = w;
-  simplex_qp(q, l, all, dense);
-  if (max_influences <= 0 || static_cast<int>(support(dense).size()) <= max_influences) {
-    w = dense;
+  support_of(w, current_support);
+  // The unconstrained solution, from the caller's warm start when it is feasible (the previous pass's unconstrained
+  // solution: a K-sparse w is a poor start for it).
+  const bool warm = dense.size() == H && dense.minCoeff() >= 0 && std::abs(dense.sum() - 1.0) < 1e-9;
+  x = warm ? Eigen::VectorXd(dense) : w;
+  simplex_qp(q, l, all, x);
+  if (dense.size() == H) dense = x;
+  int dense_support = 0;
+  for (int j = 0; j < H; ++j) dense_support += x(j) > 0;
+  if (max_influences <= 0 || dense_support <= max_influences) {
+    w = x;
     return;
   }
   const int K = max_influences;
-  Eigen::VectorXd best;
   double best_value = std::numeric_limits<double>::infinity();
-  auto consider = [&](const Eigen::VectorXd& x, double value) {
+  auto consider = [&](const Eigen::VectorXd& v, double value) {
     if (value < best_value) {
       best_value = value;
-      best = x;
+      best = v;
     }
   };
-  if (static_cast<int>(current_support.size()) <= K) {
-    Eigen::VectorXd x = w;
-    consider(x, simplex_qp(q, l, current_support, x));
-  }
-  std::vector<int> ranked(H);
+  ranked.resize(H);
   std::iota(ranked.begin(), ranked.end(), 0);
-  std::stable_sort(ranked.begin(), ranked.end(), [&](int a, int b) { return dense(a) > dense(b); });
-  {
-    std::vector<int> top(ranked.begin(), ranked.begin() + K);
-    Eigen::VectorXd x = Eigen::VectorXd::Zero(H);
-    x(top[0]) = 1.0;
-    consider(x, simplex_qp(q, l, top, x));
+  std::stable_sort(ranked.begin(), ranked.end(), [&](int a, int b) { return x(a) > x(b); });
+  if (static_cast<int>(current_support.size()) <= K) {
+    xt = w;
+    consider(xt, simplex_qp(q, l, current_support, xt));
   }
   {
-    const std::vector<int> pool(ranked.begin(), ranked.begin() + std::min(H, 2 * K));
-    std::vector<int> chosen;
-    Eigen::VectorXd x = Eigen::VectorXd::Zero(H);
-    for (int step = 0; step < K; ++step) {
+    trial.assign(ranked.begin(), ranked.begin() + K);
+    xt.setZero(H);
+    xt(trial[0]) = 1.0;
+    consider(xt, simplex_qp(q, l, trial, xt));
+  }
+  {
+    // Greedy forward selection among the 2K largest unconstrained weights: K times, add the handle that lowers the
+    // objective most. Adding j can lower it only when its multiplier ν_j = (Qx − ℓ)_j + λ is negative (λ from any
+    // weight in x's support), so only those are tried; one handle alone has the value Q_jj − 2ℓ_j.
+    const int pool = std::min(H, 2 * K);
+    chosen.clear();
+    x.setZero(H);
+    double value = std::numeric_limits<double>::infinity();
+    for (int t = 0; t < pool; ++t) {
+      const int j = ranked[t];
+      const double v = q(j, j) - 2 * l(j);
+      if (v < value) value = v, chosen.assign(1, j);
+    }
+    x(chosen[0]) = 1.0;
+    for (int step = 1; step < K; ++step) {
+      gradient.noalias() = q * x - l;
+      int inside = chosen[0];
+      for (int j : chosen)
+        if (x(j) > 0) inside = j;
+      const double lambda = -gradient(inside);
+      const double tolerance = 1e-11 * (q.diagonal().maxCoeff() + l.cwiseAbs().maxCoeff() + 1e-300);
+      // The candidates, each with an upper bound on what adding it can gain (greedy_bounds), tried in decreasing
+      // order of it until the best gain found beats the next bound: the same pick as trying them all.
+      candidates.clear();
+      for (int t = 0; t < pool; ++t) {
+        const int j = ranked[t];
+        if (std::find(chosen.begin(), chosen.end(), j) == chosen.end() && gradient(j) + lambda < -tolerance)
+          candidates.push_back({j, 0.0});
+      }
+      if (candidates.empty()) break;  // no single handle lowers the objective
+      greedy_bounds(q, l, chosen, value, candidates);
+      std::stable_sort(candidates.begin(), candidates.end(),
+                       [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
       int pick = -1;
-      double pick_value = std::numeric_limits<double>::infinity();
-      Eigen::VectorXd pick_x;
-      for (int j : pool) {
-        if (std::find(chosen.begin(), chosen.end(), j) != chosen.end()) continue;
-        std::vector<int> trial = chosen;
-        trial.push_back(j);
-        Eigen::VectorXd xt = x;
-        if (chosen.empty()) xt(j) = 1.0;
-        const double v = simplex_qp(q, l, trial, xt);
+      double pick_value = value;
+      for (const Candidate& c : candidates) {
+        if (pick >= 0 && value - pick_value >= c.bound) break;
+        trial = chosen;
+        trial.push_back(c.handle);
+        xt = x;
+        const double v = simplex_qp(q, l, trial, xt, c.handle);  // x is optimal on `chosen`: start with j free
         if (v < pick_value) {
           pick_value = v;
-          pick = j;
+          pick = c.handle;
           pick_x = xt;
         }
       }
       if (pick < 0) break;
       chosen.push_back(pick);
       x = pick_x;
+      value = pick_value;
     }
     consider(x, qp_value(q, l, x));
   }
