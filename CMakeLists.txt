@@ -62,6 +62,7 @@ add_library(hyperskin_core
   src/simplex.cpp
   src/refine.cpp
   src/fit.cpp
+  src/partial_fit.cpp
   src/skinning.cpp
   src/metrics.cpp
   src/synthetic.cpp

@@ -15,6 +15,7 @@ namespace hyperskin::app {
 inline constexpr const char* kInputGroup = "Inputs";
 inline constexpr const char* kBasicGroup = "Basics";
 inline constexpr const char* kOutputGroup = "Outputs";
+inline constexpr const char* kExistingRigGroup = "Existing rig (solve only one half)";
 inline constexpr const char* kEngineGroup = "Game-engine rigs";
 inline constexpr const char* kSolverGroup = "Solver (advanced)";
 

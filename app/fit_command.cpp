@@ -5,6 +5,7 @@
 #include <hyperskin/io/report.h>
 #include <hyperskin/io/rig.h>
 #include <hyperskin/io/staging.h>
+#include <hyperskin/partial_fit.h>
 #include <hyperskin/skinning.h>
 #include <hyperskin/version.h>
 #include <unistd.h>
@@ -54,9 +55,18 @@ std::string listing(const std::string& dir, const std::vector<std::string>& file
 int run_fit(const FitArgs& args, const CommonArgs& common) {
   return run_guarded([&] {
     const auto started = std::chrono::steady_clock::now();
-    const FitOptions& options = args.options;
-    validate(options);  // before anything is read or created
-    if (!args.gltf.empty()) check_gltf(options);
+    FitOptions options = args.options;
+    const bool keep_weights = !args.weights_from.empty(), keep_transforms = !args.transforms_from.empty();
+    // before anything is read or created
+    if (keep_weights || keep_transforms)
+      validate_partial_fit(options, keep_weights ? KeptHalf::weights : KeptHalf::transforms);
+    else
+      validate(options);
+    if (!args.gltf.empty()) {
+      FitOptions known = options;  // with a kept half, H is known once its file is read: the rest is checked now
+      if (keep_weights || keep_transforms) known.handles = 1;
+      check_gltf(known);
+    }
     if (args.report && !io::html_report_available())
       throw Error(ErrorCode::InvalidArgument, "--report: this build of hyperskin has no HTML report viewer (configured "
                                               "with -DHYPERSKIN_REPORT_VIEWER=OFF)");
@@ -92,7 +102,39 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
                                         std::chrono::duration<double>(args.time_limit));
     const ProgressCallback callback = printer.callback(deadline, args.time_limit > 0 ? &timed_out : nullptr);
     FitResult result;
-    if (args.target_error > 0) {
+    if (keep_weights || keep_transforms) {
+      // One half of an existing rig kept, the other solved (partial_fit.h).
+      const std::string& file = keep_weights ? args.weights_from : args.transforms_from;
+      const std::string flag = keep_weights ? "--weights" : "--transforms";
+      Eigen::MatrixXd half;
+      try {
+        half = keep_weights ? io::read_weights(file) : io::read_transforms(file);
+      } catch (const Error& e) {
+        throw Error(e.code(), flag + ": " + e.what());
+      }
+      const int H = static_cast<int>(half.cols());
+      if (args.handles_given && options.handles != H)
+        throw Error(ErrorCode::InvalidArgument, "--handles " + std::to_string(options.handles) + " disagrees with " +
+                                                    flag + " " + file + ", which has " + std::to_string(H) +
+                                                    " handles (leave --handles out)");
+      options.handles = H;
+      if (!args.gltf.empty()) check_gltf(options);
+      try {
+        result = keep_weights ? fit_transforms(animation, half, options, callback)
+                              : fit_weights(animation, half, options, callback);
+      } catch (const Error& e) {
+        if (e.code() != ErrorCode::InvalidInput) throw;
+        throw Error(e.code(), flag + " " + file + ": " + e.what());
+      }
+      run.kept_half = keep_weights ? "weights" : "transforms";
+      run.kept_from = file;
+      printer.stage(keep_weights ? "transforms" : "weights",
+                    std::string(keep_weights ? "transforms solved for the weights of " : "weights solved for the "
+                                                                                          "transforms of ") +
+                        file + " (" + std::to_string(result.refine_iterations) +
+                        (result.refine_iterations == 1 ? " sweep)" : " sweeps)"),
+                    result.metrics.e_rms, result.seconds_refine);
+    } else if (args.target_error > 0) {
       run.target_error = args.target_error;
       result = fit_to_error(animation, options, args.target_error, args.max_handles, &run.handle_search, callback);
       auto short_number = [](double v) {

@@ -86,7 +86,7 @@ int main(int argc, char** argv) {
   CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
   add_inputs(fit_cmd, fit.input);
   flags.add_group(fit_cmd, OptionGroup::basic, kBasicGroup);
-  flags.without_default("handles", "required, unless --target-error chooses it");
+  flags.without_default("handles", "required, unless --target-error chooses it or --weights/--transforms give it");
   flags.add_preset(fit_cmd, kBasicGroup);
   fit_cmd->add_option("--target-error", fit.target_error,
                       "Instead of --handles: the fewest handles whose rig reaches this E_RMS (doubling, then "
@@ -97,6 +97,16 @@ int main(int argc, char** argv) {
                       "With --target-error: the most handles to try (default 0: up to 3P + 1 and N)")
       ->check(CLI::NonNegativeNumber)
       ->group(kBasicGroup);
+  fit_cmd->add_option("--weights", fit.weights_from,
+                      "Keep these weights and solve only the transforms (a new clip on an existing skin): an N x H "
+                      ".npy, or the rig directory of an earlier fit; --rigid applies, -K and --smooth do not")
+      ->group(kExistingRigGroup);
+  fit_cmd->add_option("--transforms", fit.transforms_from,
+                      "Keep these transforms and solve only the weights (a new skin for given bone motion): a "
+                      "P x H x 3 x 4 .npy, or the rig directory of an earlier fit; -K and --smooth apply (--rigid "
+                      "checks that they are rigid)")
+      ->excludes("--weights")
+      ->group(kExistingRigGroup);
   fit_cmd->add_option("--time-limit", fit.time_limit,
                       "Seconds; when reached, write the best rig found so far with a warning (default 0: no limit)")
       ->check(CLI::NonNegativeNumber)
@@ -257,8 +267,15 @@ int main(int argc, char** argv) {
     return run_guarded([&] {
       if (fit.target_error > 0 && flags.given("handles"))
         throw Error(ErrorCode::InvalidArgument, "--handles and --target-error exclude each other");
-      if (fit.target_error == 0 && !flags.given("handles"))
-        throw Error(ErrorCode::InvalidArgument, "--handles is required (or --target-error E, to choose it)");
+      const bool kept = !fit.weights_from.empty() || !fit.transforms_from.empty();
+      if (kept && fit.target_error > 0)
+        throw Error(ErrorCode::InvalidArgument, std::string(fit.weights_from.empty() ? "--transforms" : "--weights") +
+                                                    " and --target-error exclude each other (the rig's H is given)");
+      if (fit.target_error == 0 && !kept && !flags.given("handles"))
+        throw Error(ErrorCode::InvalidArgument,
+                    "--handles is required (or --target-error E, to choose it, or --weights/--transforms, which give "
+                    "it)");
+      fit.handles_given = flags.given("handles");
       fit.options = flags.options();
       fit.preset = flags.preset();
       fit.command_line = command_line(argc, argv);

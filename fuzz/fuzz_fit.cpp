@@ -1,5 +1,6 @@
 /// libFuzzer target: the whole fit (hyperskin::fit: Steps 1-3 and the refinement) on tiny animations decoded from the
-/// fuzz bytes, with small iteration limits so that one run takes milliseconds.
+/// fuzz bytes, with small iteration limits so that one run takes milliseconds; then, from its rig, the partial fits
+/// (partial_fit.h) that keep either half.
 ///
 /// Layout of the input (missing bytes read as 0):
 ///   byte 0  H = 1 + b % 4                 byte 1  P = 1 + b % 3            byte 2  N = 1 + b % 20
@@ -14,6 +15,7 @@
 ///           3N rest coordinates and 3NP pose coordinates (signed byte / 16, or rest + signed byte / 256 with
 ///           flag 16); with flag 128 a final byte picks which coordinate becomes non-finite.
 #include <hyperskin/fit.h>
+#include <hyperskin/partial_fit.h>
 #include <omp.h>
 
 #include <Eigen/Dense>
@@ -100,9 +102,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   options.refine.smoothness = (refine_flags & 64) ? 1.0 : 0.0;
   options.refine.cluster_rounds = 2;
 
-  fuzz::expect_only_hyperskin_errors([&] {
-    const FitResult result = fit(animation, options);
-    // What fit promises when it returns: N by H weights, rows >= 0 summing to 1, and 12P by H finite transforms.
+  // What fit (and each partial fit) promises when it returns: N by H weights, rows >= 0 summing to 1, at most K
+  // influences, and 12P by H finite transforms, rotations + translations when rigid.
+  auto check = [&](const FitResult& result, const FitOptions& used) {
     const Rig& rig = result.rig;
     fuzz::require(rig.weights.rows() == N && rig.weights.cols() == H, "weights are not N by H");
     fuzz::require(rig.transforms.rows() == 12 * P && rig.transforms.cols() == H, "transforms are not 12P by H");
@@ -110,10 +112,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     fuzz::require(rig.weights.minCoeff() >= -1e-6, "negative weight");
     fuzz::require(((rig.weights.rowwise().sum().array() - 1).abs() <= 1e-6).all(), "weight rows do not sum to 1");
     fuzz::require(std::isfinite(result.metrics.e_rms), "non-finite E_RMS");
-    const int K = options.refine.max_influences;
+    const int K = used.refine.max_influences;
     if (K > 0)
       fuzz::require(((rig.weights.array() > 0).cast<int>().rowwise().sum() <= K).all(), "more than K influences");
-    if (options.refine.rigid) {
+    if (used.refine.rigid) {
       // Every handle's linear part a rotation: orthonormal with determinant +1.
       for (int p = 0; p < P; ++p)
         for (int j = 0; j < H; ++j) {
@@ -127,6 +129,17 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     // animation's, when the refinement did not lower the error.
     fuzz::require(rig.rest.size() == 0 || (rig.rest.rows() == N && rig.rest.cols() == 3 && rig.rest.allFinite()),
                   "bad solved rest pose");
+  };
+  fuzz::expect_only_hyperskin_errors([&] {
+    const FitResult result = fit(animation, options);
+    check(result, options);
+    // Then each half of that rig kept and the other solved (partial_fit.h), with the options that apply to it.
+    if (options.refine.max_iterations == 0 || result.rig.rest.size() > 0) return;
+    FitOptions keep_weights = options;
+    keep_weights.refine.max_influences = 0;
+    keep_weights.refine.smoothness = 0;
+    check(fit_transforms(animation, result.rig.weights, keep_weights), keep_weights);
+    check(fit_weights(animation, result.rig.transforms, options), options);
   });
   return 0;
 }

@@ -2,6 +2,7 @@
 // as Python exceptions. No method logic: every call goes to the library. The package around it (python/hyperskin/)
 // adds the Rig class and the documented signatures.
 #include <hyperskin/fit.h>
+#include <hyperskin/partial_fit.h>
 #include <hyperskin/io/animation.h>
 #include <hyperskin/io/report.h>
 #include <hyperskin/io/rig.h>
@@ -132,6 +133,16 @@ Rig rig_from(const py::handle& weights, const py::handle& transforms, const py::
   return rig;
 }
 
+/// One half of a rig given alone: (N, H) weights, or (P, H, 3, 4) transforms (12P by H).
+Eigen::MatrixXd weights_matrix(const py::handle& object, Eigen::Index n) {
+  const Array w = as_array(object, "weights", {static_cast<py::ssize_t>(n), -1}, "NH");
+  return Eigen::Map<const Eigen::Matrix<double, -1, -1, Eigen::RowMajor>>(w.data(), w.shape(0), w.shape(1));
+}
+Eigen::MatrixXd transforms_matrix(const py::handle& object) {
+  const Array t = as_array(object, "transforms", {-1, -1, 3, 4}, "PH34");
+  return io::transforms_from_array(t.data(), static_cast<int>(t.shape(0)), static_cast<int>(t.shape(1)));
+}
+
 py::tuple rig_to_python(const Rig& rig) {
   return py::make_tuple(to_numpy(rig.weights), transforms_to_numpy(rig.transforms),
                         rig.rest.size() > 0 ? py::object(to_numpy(rig.rest)) : py::object(py::none()));
@@ -206,9 +217,10 @@ struct Interruption {
   std::optional<py::error_already_set> error;  // the callback's exception, or KeyboardInterrupt
 };
 
+/// fit(), or with `kept` "weights" / "transforms" fit_transforms / fit_weights (partial_fit.h) keeping `half`.
 py::tuple fit_animation(const py::handle& rest_object, const py::handle& poses_object, const py::handle& faces_object,
               const py::handle& handles, const py::object& progress, const std::string& preset,
-              const py::dict& options_in) {
+              const py::dict& options_in, const std::string& kept, const py::handle& half) {
   FitOptions options = guarded([&] { return preset.empty() ? FitOptions{} : fit_preset(preset); });
   set_option(options, "handles", handles);
   if (!progress.is_none() && !PyCallable_Check(progress.ptr())) throw py::type_error("progress must be callable");
@@ -222,13 +234,19 @@ py::tuple fit_animation(const py::handle& rest_object, const py::handle& poses_o
     }
   }
   guarded([&] {
-    validate(options);
+    if (kept.empty())
+      validate(options);
+    else
+      validate_partial_fit(options, kept == "weights" ? KeptHalf::weights : KeptHalf::transforms);
     return 0;
   });
   Animation a;
   a.rest = positions(rest_object, "rest");
   a.poses = poses_matrix(poses_object, a.rest.rows());
   a.faces = faces_matrix(faces_object, a.rest.rows());
+  Eigen::MatrixXd kept_half;
+  if (kept == "weights") kept_half = weights_matrix(half, a.rest.rows());
+  if (kept == "transforms") kept_half = transforms_matrix(half);
   for (int p = 0; p < a.num_poses(); ++p) a.pose_names.push_back(std::to_string(p));
 
   Interruption stop;
@@ -255,7 +273,12 @@ py::tuple fit_animation(const py::handle& rest_object, const py::handle& poses_o
   {
     py::gil_scoped_release released;
     try {
-      result = fit(a, options, callback);
+      if (kept == "weights")
+        result = fit_transforms(a, kept_half, options, callback);
+      else if (kept == "transforms")
+        result = fit_weights(a, kept_half, options, callback);
+      else
+        result = fit(a, options, callback);
     } catch (const Error& e) {
       py::gil_scoped_acquire gil;
       rethrow(e);
@@ -264,6 +287,7 @@ py::tuple fit_animation(const py::handle& rest_object, const py::handle& poses_o
   if (stop.error) throw std::move(*stop.error);
   io::RunInfo run;
   run.preset = preset;
+  run.kept_half = kept;
   run.seconds_total = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   const std::string report = io::fit_report_json(a, options, result, run);
   py::tuple rig = rig_to_python(result.rig);
@@ -282,7 +306,7 @@ PYBIND11_MODULE(_core, m) {
     return names;
   });
   m.def("fit", &fit_animation, py::arg("rest"), py::arg("poses"), py::arg("faces"), py::arg("handles"), py::arg("progress"),
-        py::arg("preset"), py::arg("options"));
+        py::arg("preset"), py::arg("options"), py::arg("kept"), py::arg("half"));
   m.def("skin", [](const py::handle& w, const py::handle& t, const py::handle& rig_rest, const py::handle& rest) {
     const Rig rig = rig_from(w, t, rig_rest);
     const Eigen::MatrixXd given = positions(rest, "rest");

@@ -1,6 +1,5 @@
 // The whole method (fit.h): checks, normalisation, Steps 1–3, the refinement, and the metrics.
 #include <hyperskin/fit.h>
-#include <omp.h>
 
 #include <algorithm>
 #include <chrono>
@@ -8,6 +7,7 @@
 #include <cmath>
 
 #include "detail/animation_checks.h"
+#include "detail/parallel.h"
 
 namespace hyperskin {
 namespace {
@@ -33,24 +33,13 @@ void denormalize_transforms(Eigen::MatrixXd& transforms, const Eigen::Vector3d& 
 
 FitResult fit(const Animation& animation, const FitOptions& options, const ProgressCallback& progress) {
   validate(options);
+  detail::check_animation(animation);
   const int n = animation.num_vertices(), P = animation.num_poses();
-  if (n == 0) throw Error(ErrorCode::InvalidInput, "the animation has no vertices");
-  if (P == 0) throw Error(ErrorCode::InvalidInput, "the animation has no poses");
-  if (animation.rest.cols() != 3 || animation.poses.cols() != n || animation.poses.rows() != 3 * P)
-    throw Error(ErrorCode::InvalidInput, "the rest pose and the poses have different vertex counts");
   if (options.handles > n)
     throw Error::about_options("{handles} " + std::to_string(options.handles) + " is more than the " +
                                std::to_string(n) + " vertices");
-  if (!animation.rest.allFinite() || !animation.poses.allFinite())
-    throw Error(ErrorCode::InvalidInput, "the animation has NaN or infinite coordinates");
 
-  // Threads for this call only (OpenMP's setting is per calling thread).
-  const int threads_before = omp_get_max_threads();
-  if (options.threads > 0) omp_set_num_threads(options.threads);
-  struct RestoreThreads {
-    int count;
-    ~RestoreThreads() { omp_set_num_threads(count); }
-  } restore{threads_before};
+  const detail::ScopedThreads threads(options.threads);  // for this call only (OpenMP's setting is per thread)
 
   FitResult result;
   result.warnings = detail::describe_degenerate(animation, options.handles);

@@ -244,6 +244,52 @@ TEST_F(Cli, FitTargetErrorChoosesTheHandleCountAndRecordsTheSearch) {
   EXPECT_NE(r.err.find("--handles is required"), std::string::npos) << r.err;
 }
 
+TEST_F(Cli, WeightsOrTransformsOfAnExistingRigKeepThatHalf) {
+  const std::string inputs = " --rest " + q(dir_ / "anim/rest.obj") + " " + q(dir_ / "anim/poses");
+  const fs::path rig = dir_ / "rig";
+  ASSERT_EQ(run("fit -q" + inputs + " -H 3 --rigid -K 2 -o " + q(rig)).code, 0);
+  // The weights kept: only the transforms solved; the rig directory or its weights.npy; H from the file.
+  RunResult r = run("fit" + inputs + " --weights " + q(rig) + " --rigid -o " + q(dir_ / "w"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("transforms solved for the weights of"), std::string::npos) << r.err;
+  EXPECT_EQ(hyperskin::test::read_text(dir_ / "w/weights.npy"), hyperskin::test::read_text(rig / "weights.npy"));
+  const std::string report = hyperskin::test::read_text(dir_ / "w/report.json");
+  EXPECT_NE(report.find("\"kept\": \"weights\""), std::string::npos) << report;
+  ASSERT_EQ(run("fit -q" + inputs + " --weights " + q(rig / "weights.npy") + " -H 3 -o " + q(dir_ / "w2")).code, 0);
+  // The transforms kept: only the weights solved, with the influence limit; --rigid accepts rigid transforms.
+  r = run("fit -q" + inputs + " --transforms " + q(rig / "transforms.npy") + " --rigid -K 2 -o " + q(dir_ / "t"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(hyperskin::test::read_text(dir_ / "t/transforms.npy"), hyperskin::test::read_text(rig / "transforms.npy"));
+  // What the kept half makes meaningless, or contradicts, is a usage error before anything is written.
+  for (const std::string& bad : {" --weights " + q(rig) + " -K 2", " --weights " + q(rig) + " --smooth 10",
+                                 " --weights " + q(rig) + " --transforms " + q(rig),
+                                 " --weights " + q(rig) + " -H 4", " --weights " + q(rig) + " --target-error 0.1",
+                                 " --transforms " + q(rig) + " --solve-rest"}) {
+    r = run("fit -q" + inputs + bad + " -o " + q(dir_ / "bad"));
+    EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
+    EXPECT_FALSE(fs::exists(dir_ / "bad")) << bad;
+  }
+  // A rig of another mesh: an input error naming the flag and the file.
+  ASSERT_EQ(run("example -q " + q(dir_ / "other") + " --bones 3 --poses 5 --rings 10").code, 0);
+  ASSERT_EQ(run("fit -q --rest " + q(dir_ / "other/rest.obj") + " " + q(dir_ / "other/poses") + " -H 3 -o " +
+                q(dir_ / "other_rig"))
+                .code,
+            0);
+  r = run("fit -q" + inputs + " --weights " + q(dir_ / "other_rig") + " -o " + q(dir_ / "bad"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("--weights"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("other_rig"), std::string::npos) << r.err;
+  r = run("fit -q" + inputs + " --transforms " + q(dir_ / "missing.npy") + " -o " + q(dir_ / "bad"));
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_NE(r.err.find("missing.npy"), std::string::npos) << r.err;
+  // Affine transforms under --rigid: refused, naming the file.
+  ASSERT_EQ(run("fit -q" + inputs + " -H 3 -o " + q(dir_ / "affine")).code, 0);
+  r = run("fit -q" + inputs + " --transforms " + q(dir_ / "affine") + " --rigid -o " + q(dir_ / "bad"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("not a rotation"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "bad"));
+}
+
 TEST_F(Cli, TimeLimitWritesTheBestRigSoFarWithAWarning) {
   const fs::path out = dir_ / "rig";
   const RunResult r = run("fit --rest " + q(dir_ / "anim/rest.obj") + " -H 3 -o " + q(out) + " --time-limit 0.000001 " +

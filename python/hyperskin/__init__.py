@@ -83,8 +83,44 @@ def fit(rest, poses, faces=None, handles: int = 10, *, progress: Optional[Callab
     Returns:
         The Rig, with ``report`` filled in.
     """
-    weights, transforms, own_rest, report = _core.fit(rest, poses, faces, handles, progress, preset or "", options)
+    weights, transforms, own_rest, report = _core.fit(rest, poses, faces, handles, progress, preset or "", options,
+                                                      "", None)
     return Rig(weights, transforms, own_rest, json.loads(report))
+
+
+def fit_transforms(rest, poses, weights, faces=None, *, progress: Optional[Callable[[str, int, float], object]] = None,
+                   **options) -> Rig:
+    """Keeps the weights of an existing skin and solves only the transforms (a new clip on a skin in use).
+
+    Args:
+        rest, poses, faces, progress: as for ``fit``.
+        weights: (N, H) weights, >= 0 with rows summing to 1 (e.g. ``an_earlier_rig.weights``).
+        **options: as for ``fit``; ``rigid=True`` gives rotations + translations (Procrustes sweeps, until one gains
+            less than ``refine_tol``, at most ``refine_iters``). ``max_influences``, ``smooth`` and ``solve_rest``
+            concern solved weights and raise ValueError here.
+
+    Returns:
+        The Rig (the given weights, the solved transforms), with ``report`` filled in.
+    """
+    w, transforms, own_rest, report = _core.fit(rest, poses, faces, 1, progress, "", options, "weights", weights)
+    return Rig(w, transforms, own_rest, json.loads(report))
+
+
+def fit_weights(rest, poses, transforms, faces=None, *, progress: Optional[Callable[[str, int, float], object]] = None,
+                **options) -> Rig:
+    """Keeps the transforms of an existing rig and solves only the weights (a new skin for given bone motion).
+
+    Args:
+        rest, poses, faces, progress: as for ``fit``.
+        transforms: (P, H, 3, 4) transforms, one per pose of ``poses`` (e.g. ``an_earlier_rig.transforms``).
+        **options: as for ``fit``; ``max_influences`` and ``smooth`` apply (``faces`` are needed for ``smooth``);
+            ``rigid=True`` checks that the transforms are rotations + translations; ``solve_rest`` raises ValueError.
+
+    Returns:
+        The Rig (the solved weights, the given transforms), with ``report`` filled in.
+    """
+    weights, t, own_rest, report = _core.fit(rest, poses, faces, 1, progress, "", options, "transforms", transforms)
+    return Rig(weights, t, own_rest, json.loads(report))
 
 
 def _option_parameters():
@@ -152,5 +188,5 @@ def read_rig(path) -> Rig:
     return Rig(weights, transforms, rest, json.loads(report) if report else {})
 
 
-__all__ = ["Rig", "fit", "skin", "evaluate", "read_animation", "write_rig", "read_rig", "OPTIONS", "PRESETS",
-           "__version__"]
+__all__ = ["Rig", "fit", "fit_transforms", "fit_weights", "skin", "evaluate", "read_animation", "write_rig",
+           "read_rig", "OPTIONS", "PRESETS", "__version__"]

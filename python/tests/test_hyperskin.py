@@ -167,6 +167,36 @@ def test_skin_evaluate_and_the_rig_directory(example, tmp_path):
     assert np.allclose(hyperskin.skin(hand, rest), np.broadcast_to(rest, poses.shape))
 
 
+def test_one_half_of_an_existing_rig_kept(example, tmp_path):
+    d, rest, poses, faces = example
+    rig = hyperskin.fit(rest, poses, faces, handles=3, rigid=True, max_influences=2)
+    # A new clip on the same skin: the transforms of the later poses for the weights of a fit on the earlier ones.
+    first = hyperskin.fit(rest, poses[:3], faces, handles=3, rigid=True, max_influences=2)
+    later = hyperskin.fit_transforms(rest, poses[3:], first.weights, faces, rigid=True)
+    assert np.array_equal(later.weights, first.weights) and later.transforms.shape == (2, 3, 3, 4)
+    assert later.report["existing_rig"]["kept"] == "weights"
+    assert later.report["metrics"]["e_rms"] < 5 * rig.report["metrics"]["e_rms"] + 0.01
+    # The same as the CLI's --weights.
+    hyperskin.write_rig(tmp_path / "first", first)
+    subprocess.run([CLI, "fit", "-q", "--rest", str(d / "anim/rest.obj"), str(d / "anim/poses"), "--weights",
+                    str(tmp_path / "first"), "--rigid", "-o", str(tmp_path / "cli")], check=True)
+    everything = hyperskin.fit_transforms(rest, poses, first.weights, faces, rigid=True)
+    assert np.array_equal(everything.transforms, np.load(tmp_path / "cli/transforms.npy"))
+    # The weights for given transforms, with the influence limit.
+    again = hyperskin.fit_weights(rest, poses, rig.transforms, faces, max_influences=2, rigid=True)
+    assert np.array_equal(again.transforms, rig.transforms)
+    assert (np.count_nonzero(again.weights, axis=1) <= 2).all()
+    # Its own weights are one candidate the per-vertex search may miss (it starts from uniform weights), so a bound.
+    assert again.report["metrics"]["e_rms"] <= 1.5 * rig.report["metrics"]["e_rms"]
+    # What the kept half makes meaningless, and halves that do not fit, are ValueErrors.
+    with pytest.raises(ValueError, match="max_influences"):
+        hyperskin.fit_transforms(rest, poses, first.weights, faces, max_influences=2)
+    with pytest.raises(ValueError, match="weights"):
+        hyperskin.fit_transforms(rest, poses, first.weights[:-1], faces)
+    with pytest.raises(ValueError, match="12 per pose"):
+        hyperskin.fit_weights(rest, poses, rig.transforms[:2], faces)
+
+
 def test_read_animation_takes_numpy_poses(tmp_path, example):
     _, rest, poses, faces = example
     np.save(tmp_path / "poses.npy", poses.astype(np.float32))

@@ -10,6 +10,16 @@
 
 namespace hyperskin::detail {
 
+void check_animation(const Animation& a) {
+  const int n = a.num_vertices(), P = a.num_poses();
+  if (n == 0) throw Error(ErrorCode::InvalidInput, "the animation has no vertices");
+  if (P == 0) throw Error(ErrorCode::InvalidInput, "the animation has no poses");
+  if (a.rest.cols() != 3 || a.poses.cols() != n || a.poses.rows() != 3 * P)
+    throw Error(ErrorCode::InvalidInput, "the rest pose and the poses have different vertex counts");
+  if (!a.rest.allFinite() || !a.poses.allFinite())
+    throw Error(ErrorCode::InvalidInput, "the animation has NaN or infinite coordinates");
+}
+
 std::vector<std::string> describe_degenerate(const Animation& a, int handles) {
   std::vector<std::string> out;
   const int n = a.num_vertices(), P = a.num_poses();

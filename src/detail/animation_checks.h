@@ -11,6 +11,10 @@
 
 namespace hyperskin::detail {
 
+/// Refuses an animation that no fit can take: no vertices or poses, sizes that disagree, NaN or infinite coordinates.
+/// @throws Error(InvalidInput) saying which.
+void check_animation(const Animation& a);
+
 /// One line per degeneracy found. handles: H (a rigid-body animation needs only one).
 std::vector<std::string> describe_degenerate(const Animation& a, int handles);
 

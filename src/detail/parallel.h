@@ -13,6 +13,20 @@ namespace hyperskin::detail {
 /// Vertices per parallel block in every per-vertex loop (fixed, so results do not depend on the thread count).
 constexpr int kVertexBlock = 256;
 
+/// Sets OpenMP's thread count for the calling thread while it lives (threads > 0; 0 leaves it), then restores it.
+class ScopedThreads {
+ public:
+  explicit ScopedThreads(int threads) : before_(omp_get_max_threads()) {
+    if (threads > 0) omp_set_num_threads(threads);
+  }
+  ~ScopedThreads() { omp_set_num_threads(before_); }
+  ScopedThreads(const ScopedThreads&) = delete;
+  ScopedThreads& operator=(const ScopedThreads&) = delete;
+
+ private:
+  int before_;
+};
+
 /// Number of fixed-size blocks covering [0, n).
 inline int block_count(int n, int block) { return (n + block - 1) / block; }
 

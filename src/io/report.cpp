@@ -112,6 +112,11 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
       steps.push_back({{"handles", s.handles}, {"e_rms", s.e_rms}, {"seconds", s.seconds}});
     report["handle_search"] = {{"target_error", run.target_error}, {"fits", steps}, {"chosen_handles", rig.num_handles()}};
   }
+  if (!run.kept_half.empty())
+    report["existing_rig"] = {{"kept", run.kept_half},
+                              {"file", run.kept_from},
+                              {"solved", run.kept_half == "weights" ? "transforms" : "weights"},
+                              {"sweeps", result.refine_iterations}};
   if (!run.outputs.empty()) report["outputs"] = run.outputs;
   if (!run.gltf.empty()) {
     json gltf = {{"file", run.gltf},

@@ -5,6 +5,7 @@
 #include <hyperskin/io/skin_txt.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 
@@ -150,6 +151,36 @@ Rig read_rig(const std::string& path, const std::vector<std::string>& pose_names
   if (fs::exists(in_dir(path, "weights.dmat")) || fs::exists(in_dir(path, "W.dmat")))
     return read_dmat_rig(path, pose_names);
   throw Error(ErrorCode::Io, path + ": not a rig directory (no weights.npy, weights.dmat or W.dmat)");
+}
+
+namespace {
+
+bool is_npy(const std::string& path) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return std::tolower(ch); });
+  std::error_code ec;
+  return ext == ".npy" && fs::is_regular_file(path, ec);
+}
+
+}  // namespace
+
+Eigen::MatrixXd read_weights(const std::string& path) {
+  if (!is_npy(path)) return read_rig(path).weights;
+  const NpyArray w = read_npy(path);
+  if (w.shape.size() != 2 || w.shape[0] < 1 || w.shape[1] < 1)
+    throw Error(ErrorCode::InvalidInput, path + ": expected an N by H array of weights, got shape " + shape_text(w.shape));
+  if (!all_finite(w.data)) throw Error(ErrorCode::InvalidInput, path + ": NaN or infinite weights");
+  return Eigen::Map<const Eigen::Matrix<double, -1, -1, Eigen::RowMajor>>(w.data.data(), w.shape[0], w.shape[1]);
+}
+
+Eigen::MatrixXd read_transforms(const std::string& path) {
+  if (!is_npy(path)) return read_rig(path).transforms;
+  const NpyArray t = read_npy(path);
+  if (t.shape.size() != 4 || t.shape[0] < 1 || t.shape[1] < 1 || t.shape[2] != 3 || t.shape[3] != 4)
+    throw Error(ErrorCode::InvalidInput, path + ": expected a P by H by 3 by 4 array of transforms, got shape " +
+                                             shape_text(t.shape));
+  if (!all_finite(t.data)) throw Error(ErrorCode::InvalidInput, path + ": NaN or infinite transforms");
+  return transforms_from_array(t.data.data(), static_cast<int>(t.shape[0]), static_cast<int>(t.shape[1]));
 }
 
 std::string read_rig_report(const std::string& dir) {

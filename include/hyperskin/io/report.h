@@ -29,6 +29,9 @@ struct RunInfo {
   bool gltf_root_joint = true;
   Metrics gltf_metrics;
   double frames_per_second = 0;  ///< the glTF animation's frame rate (0: it uses the input's times)
+  /// Solving against an existing rig (partial_fit.h): "weights" or "transforms" (the half kept), and its file.
+  std::string kept_half;
+  std::string kept_from;
   /// With a target error instead of a handle count (fit_to_error): the target and every fit of the search.
   double target_error = 0;
   std::vector<HandleSearchStep> handle_search;

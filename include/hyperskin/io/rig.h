@@ -58,6 +58,15 @@ Rig read_rig(const std::string& path, const std::vector<std::string>& pose_names
 /// @throws Error(InvalidInput) naming the file for a wrong shape, sizes that disagree, or non-finite values.
 Rig rig_from_arrays(const NpyArray& weights, const NpyArray& transforms, const NpyArray* rest, const std::string& dir);
 
+/// One half of a rig, for solving the other (partial_fit.h): the weights of a rig (read_rig: a rig directory, a DMAT
+/// rig directory or a skin.txt file), or of an N by H .npy file.
+/// @throws as read_rig; Error(InvalidInput) naming the file for an .npy that is not 2-D or holds non-finite values.
+Eigen::MatrixXd read_weights(const std::string& path);
+
+/// The transforms (12P by H, the Rig layout) of a rig (as read_weights), or of a P by H by 3 by 4 .npy file.
+/// @throws as read_rig; Error(InvalidInput) naming the file for an .npy of another shape or with non-finite values.
+Eigen::MatrixXd read_transforms(const std::string& path);
+
 /// report.json of a rig directory, as text; empty if it has none.
 /// @throws Error(Io) if it exists but cannot be read.
 std::string read_rig_report(const std::string& dir);
