@@ -37,6 +37,7 @@ struct FitArgs {
   double target_error = 0;       ///< --target-error: the fewest handles reaching this E_RMS (fit_to_error); 0 = none
   int max_handles = 0;           ///< --max-handles: the most --target-error tries (0: 3P + 1 and N only)
   double time_limit = 0;         ///< seconds; 0 = none. When reached, the best rig so far is written, with a warning.
+  std::vector<std::string> clips;  ///< --clip PATH...: several clips of one skin (io::read_clips); empty = the inputs
   std::string weights_from;      ///< --weights: keep these weights, solve the transforms (partial_fit.h); "" = none
   std::string transforms_from;   ///< --transforms: keep these transforms, solve the weights; "" = none
   bool handles_given = false;    ///< -H was given (with --weights/--transforms it must match the rig's H)

@@ -1,4 +1,5 @@
 // hyperskin fit: read the animation, fit, write the rig directory (and the glTF), report.
+#include <hyperskin/io/animation.h>
 #include <hyperskin/io/gltf.h>
 #include <hyperskin/io/html_report.h>
 #include <hyperskin/io/obj.h>
@@ -70,7 +71,8 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     if (args.report && !io::html_report_available())
       throw Error(ErrorCode::InvalidArgument, "--report: this build of hyperskin has no HTML report viewer (configured "
                                               "with -DHYPERSKIN_REPORT_VIEWER=OFF)");
-    const std::vector<std::string> inputs = input_files(args.input);
+    std::vector<std::string> inputs = input_files(args.input);
+    inputs.insert(inputs.end(), args.clips.begin(), args.clips.end());
     io::StagedDirectory out(args.out, args.force, inputs, "--out");  // fails now, not after the fit
     std::unique_ptr<io::StagedFile> glb;
     std::vector<std::string> gltf_files;  // the file, and a .gltf's .bin beside it
@@ -88,13 +90,17 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
     ProgressPrinter printer(common.verbosity, isatty(STDERR_FILENO));
     auto t = std::chrono::steady_clock::now();
     std::vector<std::string> read_warnings;
-    const Animation animation = io::read_animation(args.input.inputs, args.input.source, &read_warnings);
+    const Animation animation = args.clips.empty()
+                                    ? io::read_animation(args.input.inputs, args.input.source, &read_warnings)
+                                    : io::read_clips(args.clips, args.input.source, &read_warnings);
     io::RunInfo run;
     run.seconds_read = seconds_since(t);
     const int n = animation.num_vertices(), P = animation.num_poses();
     printer.stage("read",
                   std::to_string(n) + " vertices, " + std::to_string(animation.faces.rows()) + " faces, " +
-                      std::to_string(P) + " poses",
+                      std::to_string(P) + " poses" +
+                      (animation.clip_names.empty() ? ""
+                                                    : " in " + std::to_string(animation.clip_names.size()) + " clips"),
                   -1, run.seconds_read);
 
     bool timed_out = false;
@@ -193,16 +199,19 @@ int run_fit(const FitArgs& args, const CommonArgs& common) {
       if (args.write_poses) {
         const Eigen::MatrixXd poses = skin(rig.rest_or(animation.rest), rig);
         fs::create_directory(out.file("poses"));
-        for (int p = 0; p < P; ++p)
-          io::write_obj(out.file("poses/" + animation.pose_names[p] + ".obj"), poses.middleRows(3 * p, 3).transpose(),
-                        animation.faces, animation.texcoords, animation.face_texcoords);
+        for (int p = 0; p < P; ++p) {
+          const std::string file = out.file("poses/" + animation.pose_names[p] + ".obj");  // clips: poses/CLIP/NAME
+          fs::create_directories(fs::path(file).parent_path());
+          io::write_obj(file, poses.middleRows(3 * p, 3).transpose(), animation.faces, animation.texcoords,
+                        animation.face_texcoords);
+        }
         files.push_back("poses/");
       }
       run.seconds_write = seconds_since(t);
       run.command_line = args.command_line;
       run.preset = args.preset;
       run.rest = args.input.source.rest;
-      run.poses = args.input.inputs;
+      run.poses = args.clips.empty() ? args.input.inputs : args.clips;
       run.time_limit = args.time_limit;
       run.outputs = gltf_files;
       run.seconds_total = seconds_since(started);

@@ -85,6 +85,16 @@ int main(int argc, char** argv) {
   FitOptionFlags flags;
   CLI::App* fit_cmd = cli.add_subcommand("fit", "Fit a rig to an animation and write it to --out");
   add_inputs(fit_cmd, fit.input);
+  fit_cmd->get_option("inputs")->required(false);  // or --clip
+  fit_cmd->add_option("--clip", fit.clips,
+                      "Instead of the inputs: one clip of the character (a folder of poses or any input file); repeat "
+                      "for each clip. One weight matrix is fitted to all clips, each with its own transforms; "
+                      "transforms.npy holds every clip's poses in the order given, report.json each clip's pose range "
+                      "and error, the glTF one animation per clip. The clips share the rest pose (--rest)")
+      ->expected(1)  // one path per --clip: what follows is the next input, not more of this clip
+      ->allow_extra_args(false)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll)
+      ->group(kInputGroup);
   flags.add_group(fit_cmd, OptionGroup::basic, kBasicGroup);
   flags.without_default("handles", "required, unless --target-error chooses it or --weights/--transforms give it");
   flags.add_preset(fit_cmd, kBasicGroup);
@@ -267,6 +277,12 @@ int main(int argc, char** argv) {
     return run_guarded([&] {
       if (fit.target_error > 0 && flags.given("handles"))
         throw Error(ErrorCode::InvalidArgument, "--handles and --target-error exclude each other");
+      if (fit.clips.empty() && fit.input.inputs.empty())
+        throw Error(ErrorCode::InvalidArgument, "the animation to fit is required: inputs, or --clip for each clip");
+      if (!fit.clips.empty() && !fit.input.inputs.empty())
+        throw Error(ErrorCode::InvalidArgument, "give the clips as --clip PATH each, without other inputs");
+      if (fit.clips.size() == 1)
+        throw Error(ErrorCode::InvalidArgument, "--clip is for several clips (one clip is just the input)");
       const bool kept = !fit.weights_from.empty() || !fit.transforms_from.empty();
       if (kept && fit.target_error > 0)
         throw Error(ErrorCode::InvalidArgument, std::string(fit.weights_from.empty() ? "--transforms" : "--weights") +

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <map>
 #include <cmath>
+#include <cstdio>
 
 #include "detail/animation_checks.h"
 #include "detail/parallel.h"
@@ -27,6 +28,13 @@ void denormalize_transforms(Eigen::MatrixXd& transforms, const Eigen::Vector3d& 
         t(k, 3) = scale * t(k, 3) + centre(k) - (t(k, 0) * centre(0) + t(k, 1) * centre(1) + t(k, 2) * centre(2));
       set_transform_at(transforms, p, j, t);
     }
+}
+
+/// A measured value for a message: 4 significant digits.
+std::string short_number(double v) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.4g", v);
+  return text;
 }
 
 }  // namespace
@@ -139,7 +147,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
 FitResult fit_to_error(const Animation& animation, const FitOptions& options, double target, int max_handles,
                        std::vector<HandleSearchStep>* steps, const ProgressCallback& progress) {
   if (!(target > 0))
-    throw Error(ErrorCode::InvalidArgument, "the target error must be positive (got " + std::to_string(target) + ")");
+    throw Error(ErrorCode::InvalidArgument, "the target error must be positive (got " + format_option_value(target) + ")");
   const int n = animation.num_vertices(), P = animation.num_poses();
   int top = std::min(n, 3 * P + 1);
   if (max_handles > 0) top = std::min(top, max_handles);
@@ -163,9 +171,9 @@ FitResult fit_to_error(const Animation& animation, const FitOptions& options, do
   while (!meets(hi) && !stopped(hi) && hi < top) lo = hi, hi = std::min(top, 2 * hi);
   if (!meets(hi)) {
     FitResult r = run(hi);
-    r.warnings.push_back("no handle count up to " + std::to_string(hi) + " reaches E_RMS " + std::to_string(target) +
-                         ": kept the fit with " + std::to_string(hi) + " handles (E_RMS " +
-                         std::to_string(r.metrics.e_rms) + ")");
+    r.warnings.push_back("no handle count up to " + std::to_string(hi) + " reaches E_RMS " +
+                         format_option_value(target) + ": kept the fit with " + std::to_string(hi) +
+                         " handles (E_RMS " + short_number(r.metrics.e_rms) + ")");
     return r;
   }
   while (hi - lo > 1 && !stopped(hi)) {

@@ -13,6 +13,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -287,6 +288,50 @@ TEST_F(Cli, WeightsOrTransformsOfAnExistingRigKeepThatHalf) {
   r = run("fit -q" + inputs + " --transforms " + q(dir_ / "affine") + " --rigid -o " + q(dir_ / "bad"));
   EXPECT_EQ(r.code, 3) << r.err;
   EXPECT_NE(r.err.find("not a rotation"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "bad"));
+}
+
+TEST_F(Cli, SeveralClipsShareOneSkin) {
+  // One character, two clips: the example's 10 poses split into walk/ (the first 5) and run/ (the last 5).
+  ASSERT_EQ(run("example -q " + q(dir_ / "ten") + " --bones 3 --poses 10").code, 0);
+  std::vector<fs::path> poses;
+  for (const auto& e : fs::directory_iterator(dir_ / "ten/poses")) poses.push_back(e.path());
+  std::sort(poses.begin(), poses.end());
+  ASSERT_EQ(poses.size(), 10u);
+  for (int p = 0; p < 10; ++p) {
+    const fs::path clip = dir_ / (p < 5 ? "walk" : "run");
+    fs::create_directories(clip);
+    fs::copy_file(poses[p], clip / poses[p].filename());
+  }
+  const std::string rest = " --rest " + q(dir_ / "ten/rest.obj");
+  const std::string clips = " --clip " + q(dir_ / "walk") + " --clip " + q(dir_ / "run");
+  const fs::path out = dir_ / "rig";
+  RunResult r = run("fit" + rest + clips + " -H 3 --rigid -K 2 --gltf " + q(dir_ / "clips.glb") + " --write-poses -o " +
+                    q(out));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("10 poses in 2 clips"), std::string::npos) << r.err;
+  const std::string report = hyperskin::test::read_text(out / "report.json");
+  for (const char* needle : {"\"clips\"", "\"name\": \"walk\"", "\"name\": \"run\"", "\"first_pose\": 5"})
+    EXPECT_NE(report.find(needle), std::string::npos) << needle << " in " << report;
+  EXPECT_EQ(hyperskin::io::read_npy((out / "transforms.npy").string()).shape,
+            (std::vector<std::int64_t>{10, 3, 3, 4}));
+  EXPECT_TRUE(fs::exists(out / "poses/run" / poses[7].filename()));
+  const std::string glb = hyperskin::test::read_text(dir_ / "clips.glb");
+  EXPECT_NE(glb.find("\"name\":\"walk\""), std::string::npos);
+  EXPECT_NE(glb.find("\"name\":\"run\""), std::string::npos);
+  // One skin for both: --weights on a clip gives back the rig's own transforms' error.
+  ASSERT_EQ(run("fit -q" + rest + " " + q(dir_ / "run") + " --weights " + q(out) + " --rigid -o " + q(dir_ / "w")).code, 0);
+  // Bad uses: a single --clip, clips with other inputs, clips of other meshes, OBJ clips without a shared --rest.
+  EXPECT_EQ(run("fit -q" + rest + " --clip " + q(dir_ / "walk") + " -H 3 -o " + q(dir_ / "bad")).code, 2);
+  EXPECT_EQ(run("fit -q" + rest + clips + " " + q(dir_ / "walk") + " -H 3 -o " + q(dir_ / "bad")).code, 2);
+  EXPECT_EQ(run("fit -q" + rest + " -H 3 -o " + q(dir_ / "bad")).code, 2);
+  ASSERT_EQ(run("example -q " + q(dir_ / "small") + " --bones 3 --poses 5 --rings 10").code, 0);
+  r = run("fit -q" + rest + clips + " --clip " + q(dir_ / "small/poses") + " -H 3 -o " + q(dir_ / "bad"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("small/poses/0001.obj: 240 vertices"), std::string::npos) << r.err;
+  r = run("fit -q" + clips + " -H 3 -o " + q(dir_ / "bad"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("--rest"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir_ / "bad"));
 }
 

@@ -400,6 +400,37 @@ TEST(Gltf, JsonTexcoordsMeshesAndTimesReachTheFile) {
   EXPECT_EQ(back.texcoords.rows(), n + 1);
 }
 
+TEST(Gltf, OneAnimationPerClipNamedAfterIt) {
+  // Clips (Animation::clip_names): one animation each, holding its own poses from time 0; our reader plays each back.
+  TempDir dir;
+  RigidExample ex = rigid_example(3, 7, 2);
+  Animation& a = ex.animation;
+  a.clip_names = {"walk", "run"};
+  a.clip_offsets = {0, 4, 7};
+  const std::string path = dir.file("clips.glb");
+  write_gltf(path, a, ex.rig, GltfOptions{10.0});
+  tinygltf::TinyGLTF loader;
+  tinygltf::Model model;
+  std::string err, warn;
+  ASSERT_TRUE(loader.LoadBinaryFromFile(&model, &err, &warn, path)) << err;
+  ASSERT_EQ(model.animations.size(), 2u);
+  EXPECT_EQ(model.animations[0].name, "walk");
+  EXPECT_EQ(model.animations[1].name, "run");
+  const std::vector<double> walk = accessor_values(model, model.animations[0].samplers.at(0).input);
+  const std::vector<double> run = accessor_values(model, model.animations[1].samplers.at(0).input);
+  ASSERT_EQ(walk.size(), 4u);
+  ASSERT_EQ(run.size(), 3u);
+  for (int p = 0; p < 3; ++p) EXPECT_NEAR(run[p], p / 10.0, 1e-6);
+  const Eigen::MatrixXd expected = hyperskin::skin(a.rest, ex.rig);
+  for (const auto& [take, first, count] : {std::tuple{"walk", 0, 4}, std::tuple{"run", 4, 3}}) {
+    SceneOptions o;
+    o.take = take;
+    const Animation back = hyperskin::io::read_scene(path, o);
+    ASSERT_EQ(back.num_poses(), count) << take;
+    EXPECT_LT(relative_error(back.poses, expected.middleRows(3 * first, 3 * count), a.rest), 1e-5) << take;
+  }
+}
+
 TEST(Gltf, AtMostFourInfluencesUseOneJointSet) {
   TempDir dir;
   const std::string path = dir.file("rig.glb");

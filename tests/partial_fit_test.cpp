@@ -103,13 +103,7 @@ TEST(PartialFit, SmoothnessSmoothsTheSolvedWeights) {
   so.poses = 12;
   so.noise = 2e-3;
   const SyntheticAnimation s = make_synthetic_animation(so);
-  auto roughness = [&](const Eigen::MatrixXd& w) {  // Σ over face edges of |W_a − W_b|²
-    double sum = 0;
-    for (int f = 0; f < s.animation.faces.rows(); ++f)
-      for (int k = 0; k < 3; ++k)
-        sum += (w.row(s.animation.faces(f, k)) - w.row(s.animation.faces(f, (k + 1) % 3))).squaredNorm();
-    return sum;
-  };
+  auto roughness = [&](const Eigen::MatrixXd& w) { return test::weight_roughness(w, s.animation.faces); };
   FitOptions o;
   const FitResult plain = fit_weights(s.animation, s.truth.transforms, o);
   o.refine.smoothness = 1e4;

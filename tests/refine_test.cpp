@@ -14,6 +14,8 @@
 #include <filesystem>
 #include <numeric>
 
+#include "test_util.h"
+
 using namespace hyperskin;
 
 namespace {
@@ -183,13 +185,7 @@ TEST(Refine, FitReportsRigidTransformsInTheInputUnits) {
 TEST(Refine, SmoothnessMakesNeighbouringWeightsCloser) {
   const SyntheticAnimation s = tube(5, 0.1, 5e-3);
   const Rig start = unrefined_rig(s.animation, 5);
-  auto roughness = [&](const Eigen::MatrixXd& w) {  // Σ over face edges of |w_a − w_b|²
-    double sum = 0;
-    for (int f = 0; f < s.animation.faces.rows(); ++f)
-      for (int c = 0; c < 3; ++c)
-        sum += (w.row(s.animation.faces(f, c)) - w.row(s.animation.faces(f, (c + 1) % 3))).squaredNorm();
-    return sum;
-  };
+  auto roughness = [&](const Eigen::MatrixXd& w) { return test::weight_roughness(w, s.animation.faces); };
   RefineOptions o;
   o.max_influences = 3;
   o.max_iterations = 10;

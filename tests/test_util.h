@@ -51,6 +51,15 @@ inline std::string read_file(const std::string& path) {
   return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
+/// How much the weights vary over the mesh: Σ over the faces' edges of |W(a,:) − W(b,:)|² (an edge shared by two
+/// faces counts twice). For the smoothness tests.
+inline double weight_roughness(const Eigen::MatrixXd& weights, const Eigen::MatrixXi& faces) {
+  double sum = 0;
+  for (Eigen::Index f = 0; f < faces.rows(); ++f)
+    for (int c = 0; c < 3; ++c) sum += (weights.row(faces(f, c)) - weights.row(faces(f, (c + 1) % 3))).squaredNorm();
+  return sum;
+}
+
 /// Runs f, expecting an Error with the given code whose one-line message contains every needle.
 template <class F>
 void expect_error(F&& f, ErrorCode code, const std::vector<std::string>& needles) {

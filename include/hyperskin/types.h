@@ -124,6 +124,11 @@ struct Animation {
   /// mesh_offsets[k] .. mesh_offsets[k+1] − 1 (K names, K + 1 offsets); empty for a single unnamed mesh.
   std::vector<std::string> mesh_names;
   std::vector<int> mesh_offsets;
+  /// The clips concatenated into this animation (several clips, one skin), in order: clip k holds the poses
+  /// clip_offsets[k] .. clip_offsets[k+1] − 1 (K names, K + 1 offsets); empty for a single clip. times, when given,
+  /// increase within each clip.
+  std::vector<std::string> clip_names;
+  std::vector<int> clip_offsets;
 
   int num_vertices() const { return static_cast<int>(rest.rows()); }
   int num_poses() const { return static_cast<int>(poses.rows() / 3); }

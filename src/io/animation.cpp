@@ -1,5 +1,6 @@
 // Which reader takes which input (io/animation.h), and the numpy and point-cache animations.
 #include <hyperskin/io/animation.h>
+#include <hyperskin/metrics.h>
 #include <hyperskin/io/npy.h>
 #include <hyperskin/io/obj.h>
 #include <hyperskin/io/point_cache.h>
@@ -212,6 +213,65 @@ Animation read_animation(const std::vector<std::string>& inputs, const Animation
     }
   }
   return a;
+}
+
+}  // namespace hyperskin::io
+
+namespace hyperskin::io {
+
+Animation read_clips(const std::vector<std::string>& paths, const AnimationSource& source,
+                     std::vector<std::string>* warnings) {
+  if (paths.size() < 2) throw Error(ErrorCode::InvalidArgument, "several clips need at least two paths");
+  Animation all;
+  std::vector<Animation> clips;
+  for (const std::string& path : paths) {
+    // The clip's name: its file's stem, or its folder's name (a trailing separator ignored).
+    fs::path p(path);
+    if (p.filename().empty()) p = p.parent_path();
+    std::string name = fs::is_directory(p) ? p.filename().string() : p.stem().string();
+    if (name.empty()) name = "clip";
+    const std::string base = name;
+    for (int k = 2; std::find(all.clip_names.begin(), all.clip_names.end(), name) != all.clip_names.end(); ++k)
+      name = base + "_" + std::to_string(k);
+    std::vector<std::string> clip_warnings;
+    clips.push_back(read_animation({path}, source, &clip_warnings));
+    if (warnings)
+      for (const std::string& w : clip_warnings) warnings->push_back("clip " + name + ": " + w);
+    all.clip_names.push_back(name);
+  }
+  const Animation& first = clips.front();
+  const double diagonal = bounding_box_diagonal(first.rest);
+  int poses = 0;
+  for (size_t k = 0; k < clips.size(); ++k) {
+    const Animation& c = clips[k];
+    if (c.num_vertices() != first.num_vertices())
+      throw Error(ErrorCode::InvalidInput, "clip " + all.clip_names[k] + " (" + paths[k] + "): " +
+                                               std::to_string(c.num_vertices()) + " vertices, but clip " +
+                                               all.clip_names[0] + " has " + std::to_string(first.num_vertices()));
+    if ((c.rest - first.rest).cwiseAbs().maxCoeff() > 1e-9 * (diagonal > 0 ? diagonal : 1.0))
+      throw Error(ErrorCode::InvalidInput, "clip " + all.clip_names[k] + " (" + paths[k] + "): its rest pose differs from clip " +
+                                               all.clip_names[0] + "'s (the clips share one skin: give the rest pose "
+                                               "with --rest)");
+    poses += c.num_poses();
+  }
+  all.rest = first.rest;
+  all.faces = first.faces;
+  all.texcoords = first.texcoords;
+  all.face_texcoords = first.face_texcoords;
+  all.mesh_names = first.mesh_names;
+  all.mesh_offsets = first.mesh_offsets;
+  all.frames_per_second = first.frames_per_second;
+  all.poses.resize(3 * poses, first.num_vertices());
+  const bool timed = std::all_of(clips.begin(), clips.end(), [](const Animation& c) { return !c.times.empty(); });
+  all.clip_offsets.push_back(0);
+  for (size_t k = 0; k < clips.size(); ++k) {
+    const Animation& c = clips[k];
+    all.poses.middleRows(3 * all.clip_offsets.back(), 3 * c.num_poses()) = c.poses;
+    for (const std::string& pose : c.pose_names) all.pose_names.push_back(all.clip_names[k] + "/" + pose);
+    if (timed) all.times.insert(all.times.end(), c.times.begin(), c.times.end());
+    all.clip_offsets.push_back(all.clip_offsets.back() + c.num_poses());
+  }
+  return all;
 }
 
 }  // namespace hyperskin::io

@@ -473,27 +473,45 @@ void write_gltf(const std::string& path, const Animation& scene, const Eigen::Ma
     model.skins.push_back(std::move(skin));
   }
 
-  // ---- The animation: joint j in pose p is T_{p,j} · translate(c_j) = [R | R c_j + t], keyframe p at the pose's
-  // time (the input's, shifted to start at 0 if it started before) or at p / fps.
-  if (num_poses > 0) {
-    std::vector<float> times(static_cast<std::size_t>(num_poses));
-    const double shift = times_given ? std::min(0.0, *std::min_element(scene.times.begin(), scene.times.end())) : 0.0;
-    for (int p = 0; p < num_poses; ++p)
-      times[p] = static_cast<float>(times_given ? scene.times[p] - shift : p / options.frames_per_second);
-    for (int p = 1; p < num_poses; ++p)
+  // ---- The animations: one per clip of the scene (Animation::clip_names, named after it), or one of every pose.
+  // Joint j in pose p is T_{p,j} · translate(c_j) = [R | R c_j + t], keyframe p at the pose's time (the input's,
+  // shifted so that no clip starts before 0) or at (p − the clip's first pose) / fps.
+  std::vector<std::pair<int, int>> ranges = {{0, num_poses}};  // each animation's poses [first, last)
+  std::vector<std::string> names = {options.name};
+  const bool clips = !scene.clip_names.empty() && scene.clip_offsets.size() == scene.clip_names.size() + 1 &&
+                     scene.clip_offsets.front() == 0 && scene.clip_offsets.back() == num_poses;
+  if (clips) {
+    ranges.clear();
+    names.clear();
+    for (size_t k = 0; k < scene.clip_names.size(); ++k) {
+      ranges.emplace_back(scene.clip_offsets[k], scene.clip_offsets[k + 1]);
+      names.push_back(is_valid_utf8(scene.clip_names[k]) ? scene.clip_names[k] : options.name + std::to_string(k));
+    }
+  }
+  for (size_t clip = 0; clip < ranges.size(); ++clip) {
+    const auto [first, last] = ranges[clip];
+    const int count = last - first;
+    if (count <= 0) continue;
+    std::vector<float> times(static_cast<std::size_t>(count));
+    const double shift =
+        times_given ? std::min(0.0, *std::min_element(scene.times.begin() + first, scene.times.begin() + last)) : 0.0;
+    for (int p = first; p < last; ++p)
+      times[p - first] =
+          static_cast<float>(times_given ? scene.times[p] - shift : (p - first) / options.frames_per_second);
+    for (int p = 1; p < count; ++p)
       if (!(times[p] > times[p - 1]))  // rounding to float must keep them increasing
         throw Error(ErrorCode::InvalidInput, path + ": cannot export as glTF: the poses' times are not increasing");
     const int times_view = builder.add_view(times, 0, "keyframe times");
     const int input = builder.add_accessor(times_view, 0, TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_TYPE_SCALAR,
                                            times.size(), {times.front()}, {times.back()});
 
-    // Joint-major: joint j's P keyframes are contiguous, one accessor per joint and path.
+    // Joint-major: joint j's keyframes are contiguous, one accessor per joint and path.
     std::vector<float> translations, rotations;
-    translations.reserve(static_cast<std::size_t>(3 * num_poses * h));
-    rotations.reserve(static_cast<std::size_t>(4 * num_poses * h));
+    translations.reserve(static_cast<std::size_t>(3 * count * h));
+    rotations.reserve(static_cast<std::size_t>(4 * count * h));
     for (int j = 0; j < h; ++j) {
       Eigen::Quaterniond previous = Eigen::Quaterniond::Identity();
-      for (int p = 0; p < num_poses; ++p) {
+      for (int p = first; p < last; ++p) {
         const Eigen::Matrix<double, 3, 4> t = transform_at(transforms, p, j);
         Eigen::Quaterniond q(Eigen::Matrix3d(t.leftCols<3>()));
         q.normalize();
@@ -513,15 +531,15 @@ void write_gltf(const std::string& path, const Animation& scene, const Eigen::Ma
     const int translation_view = builder.add_view(translations, 0, "translation keyframes");
     const int rotation_view = builder.add_view(rotations, 0, "rotation keyframes");
     tinygltf::Animation animation;
-    animation.name = options.name;
+    animation.name = names[clip];
     for (int j = 0; j < h; ++j) {
-      const std::size_t offset = static_cast<std::size_t>(j) * num_poses;
+      const std::size_t offset = static_cast<std::size_t>(j) * count;
       const int translation_output =
           builder.add_accessor(translation_view, offset * 3 * sizeof(float), TINYGLTF_COMPONENT_TYPE_FLOAT,
-                               TINYGLTF_TYPE_VEC3, static_cast<std::size_t>(num_poses));
+                               TINYGLTF_TYPE_VEC3, static_cast<std::size_t>(count));
       const int rotation_output =
           builder.add_accessor(rotation_view, offset * 4 * sizeof(float), TINYGLTF_COMPONENT_TYPE_FLOAT,
-                               TINYGLTF_TYPE_VEC4, static_cast<std::size_t>(num_poses));
+                               TINYGLTF_TYPE_VEC4, static_cast<std::size_t>(count));
       for (const auto& [output, target_path] :
            {std::pair{translation_output, "translation"}, std::pair{rotation_output, "rotation"}}) {
         tinygltf::AnimationSampler sampler;

@@ -2,6 +2,7 @@
 #include <hyperskin/version.h>
 #include <omp.h>
 
+#include <cmath>
 #include <nlohmann/json.hpp>
 
 #include "detail/text_file.h"
@@ -111,6 +112,22 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
     for (const HandleSearchStep& s : run.handle_search)
       steps.push_back({{"handles", s.handles}, {"e_rms", s.e_rms}, {"seconds", s.seconds}});
     report["handle_search"] = {{"target_error", run.target_error}, {"fits", steps}, {"chosen_handles", rig.num_handles()}};
+  }
+  if (!animation.clip_names.empty() && animation.clip_offsets.size() == animation.clip_names.size() + 1) {
+    // Each clip's pose range and E_RMS (the RMS of its poses' E_RMS, which share one normalisation).
+    json clips = json::array();
+    const std::vector<double>& pose_e_rms = result.metrics.pose_e_rms;
+    for (size_t k = 0; k < animation.clip_names.size(); ++k) {
+      const int first = animation.clip_offsets[k], count = animation.clip_offsets[k + 1] - first;
+      double sum = 0;
+      for (int p = first; p < first + count && p < static_cast<int>(pose_e_rms.size()); ++p)
+        sum += pose_e_rms[p] * pose_e_rms[p];
+      clips.push_back({{"name", animation.clip_names[k]},
+                       {"first_pose", first},
+                       {"poses", count},
+                       {"e_rms", count > 0 ? std::sqrt(sum / count) : 0.0}});
+    }
+    report["clips"] = clips;
   }
   if (!run.kept_half.empty())
     report["existing_rig"] = {{"kept", run.kept_half},

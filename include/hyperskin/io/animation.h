@@ -37,4 +37,15 @@ struct AnimationSource {
 Animation read_animation(const std::vector<std::string>& inputs, const AnimationSource& source = {},
                          std::vector<std::string>* warnings = nullptr);
 
+/// Reads several clips of one character (each path as one read_animation input, with the same source) and
+/// concatenates their poses in the order given, with Animation::clip_names (each path's file or folder name, made
+/// unique with "_2", "_3", ...) and clip_offsets. The rest pose, faces, texture coordinates and meshes are the first
+/// clip's; pose names become "clip/pose".
+/// @param[out] warnings  optional; each clip's reading warnings, prefixed with the clip's name
+/// @throws as read_animation; Error(InvalidInput) naming the clip for a clip with another vertex count or another
+///         rest pose (positions differing by more than 1e-9 of the rest pose's diagonal: give --rest), or fewer than
+///         two paths (Error(InvalidArgument)).
+Animation read_clips(const std::vector<std::string>& paths, const AnimationSource& source = {},
+                     std::vector<std::string>* warnings = nullptr);
+
 }  // namespace hyperskin::io

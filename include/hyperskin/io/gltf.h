@@ -18,8 +18,9 @@
 ///   1; unused slots hold joint 0 with weight 0;
 /// - the skin: joint j rests at c_j, the weight-weighted centroid of the rest vertices (the centroid of all of them
 ///   for a handle with no weight), its inverse bind matrix is translate(−c_j);
-/// - the animation (if P ≥ 1): keyframe p at the pose's time (Animation::times, the input's frame times), or else at
-///   p / frames_per_second; LINEAR translation and rotation channels per joint. Joint j's transform in pose p is T_{p,j} · translate(c_j): rotation R_{p,j} (a unit quaternion x, y, z, w,
+/// - the animation (if P ≥ 1), or with Animation::clip_names one animation per clip, named after it and holding its
+///   poses: keyframe p at the pose's time (Animation::times, the input's frame times), or else at p / frames_per_second
+///   (p counted from the clip's first pose); LINEAR translation and rotation channels per joint. Joint j's transform in pose p is T_{p,j} · translate(c_j): rotation R_{p,j} (a unit quaternion x, y, z, w,
 ///   sign-aligned with the previous keyframe so that interpolation takes the short way) and translation
 ///   R_{p,j} c_j + t_{p,j}. Skinning with it (joint matrix = global transform · inverse bind matrix = T_{p,j})
 ///   reproduces v'_{p,i} = Σ_j W(i,j) · T_{p,j} · v̄_i up to float precision.
