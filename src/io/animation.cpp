@@ -19,17 +19,11 @@ namespace fs = std::filesystem;
 
 enum class Kind { obj, scene, pc2, mdd, npy };
 
-std::string extension_of(const std::string& path) {
-  std::string ext = fs::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-  return ext;
-}
-
 Kind kind_of(const std::string& path) {
   std::error_code ec;
   if (fs::is_directory(path, ec)) return Kind::obj;
   detail::check_readable(path);  // a missing file is named as such, whatever its extension
-  const std::string ext = extension_of(path);
+  const std::string ext = detail::extension_of(path);
   if (ext == ".pc2") return Kind::pc2;
   if (ext == ".mdd") return Kind::mdd;
   if (ext == ".npy") return Kind::npy;

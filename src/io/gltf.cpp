@@ -301,11 +301,7 @@ MeshVertices mesh_vertices(const Animation& scene, int first, int last) {
   return out;
 }
 
-bool ends_with_gltf(const std::string& path) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-  return ext == ".gltf";
-}
+bool ends_with_gltf(const std::string& path) { return detail::extension_of(path) == ".gltf"; }
 
 }  // namespace
 

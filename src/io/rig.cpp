@@ -156,10 +156,8 @@ Rig read_rig(const std::string& path, const std::vector<std::string>& pose_names
 namespace {
 
 bool is_npy(const std::string& path) {
-  std::string ext = fs::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return std::tolower(ch); });
   std::error_code ec;
-  return ext == ".npy" && fs::is_regular_file(path, ec);
+  return detail::extension_of(path) == ".npy" && fs::is_regular_file(path, ec);
 }
 
 }  // namespace

@@ -6,25 +6,20 @@
 #include <filesystem>
 
 #include "detail/scene_readers.h"
+#include "detail/text_file.h"
 
 namespace hyperskin::io {
 namespace {
 
-std::string extension_of(const std::string& path) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-  return ext;
-}
-
 bool is_gltf(const std::string& path) {
-  const std::string ext = extension_of(path);
+  const std::string ext = detail::extension_of(path);
   return ext == ".gltf" || ext == ".glb";
 }
 
 }  // namespace
 
 bool is_scene_file(const std::string& path) {
-  const std::string ext = extension_of(path);
+  const std::string ext = detail::extension_of(path);
   if (ext.empty() || ext == ".obj" || ext == ".npy" || ext == ".pc2" || ext == ".mdd") return false;
   return is_gltf(path) || detail::assimp_reads(ext);
 }

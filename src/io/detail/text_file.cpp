@@ -3,6 +3,7 @@
 #include <hyperskin/types.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -10,6 +11,12 @@
 #include <system_error>
 
 namespace hyperskin::io::detail {
+
+std::string extension_of(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext;
+}
 
 std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
 

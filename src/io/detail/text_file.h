@@ -19,6 +19,9 @@ struct FileCloser {
 /// An owned C stream, closed when it goes out of scope.
 using FilePtr = std::unique_ptr<std::FILE, FileCloser>;
 
+/// A path's extension in lower case, with its dot (".obj"; "" if none): how the readers and writers tell formats.
+std::string extension_of(const std::string& path);
+
 /// The message for an errno value, e.g. "No such file or directory".
 std::string errno_text(int err);
 
