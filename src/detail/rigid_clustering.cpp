@@ -75,25 +75,32 @@ void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& pos
   parallel_blocks(H, 1, [&](int j, int) {
     const bool few = members[j].size() < 3;
     if (few && !fallback) return;
-    for (int p = 0; p < P; ++p) {
-      double sa = 0;
-      Eigen::Vector3d sx = Eigen::Vector3d::Zero(), sy = Eigen::Vector3d::Zero();
-      Eigen::Matrix3d syx = Eigen::Matrix3d::Zero();
-      auto accumulate = [&](int i, double a) {
-        const Eigen::Vector3d x = vbar.col(i).head<3>(), y = poses.block<3, 1>(3 * p, i);
-        sa += a;
-        sx += a * x;
-        sy += a * y;
-        syx += a * y * x.transpose();
-      };
-      if (few) {
-        for (int i = 0; i < n; ++i) accumulate(i, (*fallback)(j, i) * (*fallback)(j, i));
-      } else {
-        for (int i : members[j]) accumulate(i, 1.0);
-      }
-      if (!(sa > 0)) continue;
-      set_transform_at(transforms, p, j, weighted_procrustes(sa, sx, sy, syx));
+    // The sums of every pose at once: [Σ a y xᵀ | Σ a y] = Y A [X 1] over the vertices used (Y: their deformed
+    // positions, 3P by m; A their weights), one matrix product instead of a loop per pose.
+    std::vector<int> used;
+    Eigen::VectorXd a;
+    if (few) {
+      for (int i = 0; i < n; ++i)
+        if ((*fallback)(j, i) != 0) used.push_back(i);
+      a.resize(static_cast<int>(used.size()));
+      for (size_t k = 0; k < used.size(); ++k) a(k) = (*fallback)(j, used[k]) * (*fallback)(j, used[k]);
+    } else {
+      used = members[j];
+      a.setOnes(static_cast<int>(used.size()));
     }
+    const int m = static_cast<int>(used.size());
+    const double sa = a.sum();
+    if (!(sa > 0)) return;
+    Eigen::MatrixXd y(poses.rows(), m), xa(m, 4);
+    for (int k = 0; k < m; ++k) {
+      y.col(k) = poses.col(used[k]);
+      xa.row(k) << a(k) * vbar.col(used[k]).head<3>().transpose(), a(k);
+    }
+    const Eigen::Vector3d sx = xa.leftCols<3>().colwise().sum().transpose();
+    const Eigen::MatrixXd sums = y * xa;  // 3P by 4: pose p's Σ a y xᵀ and Σ a y in rows 3p..3p+2
+    for (int p = 0; p < P; ++p)
+      set_transform_at(transforms, p, j,
+                       weighted_procrustes(sa, sx, sums.block<3, 1>(3 * p, 3), sums.block<3, 3>(3 * p, 0)));
   });
 }
 
@@ -101,20 +108,46 @@ int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
                       std::vector<int>& label) {
   const int n = static_cast<int>(vbar.cols()), H = static_cast<int>(transforms.cols());
   const int rows = static_cast<int>(poses.rows());
+  // Handle j's error at vertex i, |M_j v̄_i − v'_i|² with M_j its 3P by 4 transforms, is v̄_iᵀ G_j v̄_i − 2 v̄_iᵀ M_jᵀ v'_i
+  // + |v'_i|² with G_j = M_jᵀ M_j: one matrix product (M_jᵀ v'_i for all handles and vertices of a block) instead of
+  // 3P by 4 multiply-adds per vertex and handle. That expansion loses digits to cancellation, so the handles within a
+  // rounding margin of the smallest are compared again by the direct sum (the same pick as computing them all so).
+  Eigen::MatrixXd stacked(rows, 4 * H);  // column 4j + a: row a of every pose's 3 by 4 of handle j
+  std::vector<Eigen::Matrix4d> gram(H);
+  for (int j = 0; j < H; ++j) {
+    const Eigen::Map<const Eigen::Matrix<double, 4, Eigen::Dynamic>> t(transforms.col(j).data(), 4, rows);
+    stacked.middleCols(4 * j, 4) = t.transpose();
+    gram[j] = t * t.transpose();
+  }
   int changed = 0;
   parallel_blocks(n, kVertexBlock, [&](int b, int e) {
+    thread_local Eigen::MatrixXd projections;  // 4H by block: M_jᵀ v'_i
+    thread_local std::vector<int> close;
+    projections.noalias() = stacked.transpose() * poses.middleCols(b, e - b);
     for (int i = b; i < e; ++i) {
-      double best = std::numeric_limits<double>::infinity();
+      const Eigen::Vector4d v = vbar.col(i);
+      const double target = poses.col(i).squaredNorm();
+      thread_local Eigen::VectorXd estimate;
+      estimate.resize(H);
+      for (int j = 0; j < H; ++j)
+        estimate(j) = v.dot(gram[j] * v) - 2 * v.dot(projections.block<4, 1>(4 * j, i - b)) + target;
+      const double margin = 1e-9 * (target + estimate.cwiseAbs().maxCoeff()) + 1e-300;
+      const double smallest = estimate.minCoeff();
+      close.clear();
+      for (int j = 0; j < H; ++j)
+        if (estimate(j) <= smallest + margin) close.push_back(j);
       int pick = label[i];
-      for (int j = 0; j < H; ++j) {
-        double err = 0;
-        for (int r = 0; r < rows && err < best; ++r) {
-          const double d = transforms.block<4, 1>(4 * r, j).dot(vbar.col(i)) - poses(r, i);
-          err += d * d;
-        }
-        if (err < best) {
-          best = err;
-          pick = j;
+      if (close.size() == 1) {
+        pick = close[0];
+      } else {
+        double best = std::numeric_limits<double>::infinity();
+        for (int j : close) {
+          double err = 0;
+          for (int r = 0; r < rows && err < best; ++r) {
+            const double d = transforms.block<4, 1>(4 * r, j).dot(v) - poses(r, i);
+            err += d * d;
+          }
+          if (err < best) best = err, pick = j;
         }
       }
       if (pick != label[i]) {

@@ -9,52 +9,70 @@ namespace hyperskin::detail {
 
 double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
   thread_local std::vector<int> support;  // kept from call to call (this runs several times per vertex and pass)
+  thread_local Eigen::VectorXd product;
   support.clear();
   for (int a = 0; a < w.size(); ++a)
     if (w(a) != 0) support.push_back(a);
+  // Q w as a sum of columns (contiguous multiply-adds, no chain of dependent additions), then wᵀ(Qw − 2ℓ).
+  product.setZero(w.size());
+  for (int b : support) product += w(b) * q.col(b);
   double value = 0;
-  for (int a : support) {
-    double row = 0;
-    for (int b : support) row += q(b, a) * w(b);
-    value += w(a) * (row - 2 * l(a));
-  }
+  for (int a : support) value += w(a) * (product(a) - 2 * l(a));
   return value;
 }
 
 namespace {
 
 /// Factors a small symmetric positive definite A (m by m) in place: its Cholesky factor L in the lower triangle (the
-/// only part read). Plain loops: for the few weights of one vertex, a library factorisation's set-up costs more than
-/// the arithmetic. A non-positive pivot leaves non-finite values, which the callers reject.
-void cholesky_factor(Eigen::MatrixXd& a) {
+/// only part read), and 1 / L(c, c) in `inverse`. Left-looking by columns: each column is updated by contiguous
+/// multiply-adds over its rows (which vectorise, and have no chain of dependent operations), and divided once by its
+/// pivot. Plain loops: for the few weights of one vertex, a library factorisation's set-up costs more than the
+/// arithmetic. A non-positive pivot leaves non-finite values, which the callers reject.
+void cholesky_factor(Eigen::MatrixXd& a, Eigen::VectorXd& inverse) {
   const int m = static_cast<int>(a.rows());
+  inverse.resize(m);
+  double* data = a.data();
   for (int c = 0; c < m; ++c) {
-    double d = a(c, c);
-    for (int k = 0; k < c; ++k) d -= a(c, k) * a(c, k);
-    d = std::sqrt(d);
-    a(c, c) = d;
-    for (int r = c + 1; r < m; ++r) {
-      double v = a(r, c);
-      for (int k = 0; k < c; ++k) v -= a(r, k) * a(c, k);
-      a(r, c) = v / d;
+    double* column = data + static_cast<long>(c) * m;
+    for (int k = 0; k < c; ++k) {
+      const double* left = data + static_cast<long>(k) * m;
+      const double factor = left[c];
+      for (int r = c; r < m; ++r) column[r] -= factor * left[r];
+    }
+    const double d = std::sqrt(column[c]), inv = 1.0 / d;
+    column[c] = d;
+    inverse(c) = inv;
+    for (int r = c + 1; r < m; ++r) column[r] *= inv;
+  }
+}
+
+/// Solves L y = b in place for the columns of B (m by any), L and its inverse pivots from cholesky_factor.
+template <class Rhs>
+void forward_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
+  const int m = static_cast<int>(a.rows());
+  for (int col = 0; col < b.cols(); ++col) {
+    double* x = &b(0, col);
+    for (int r = 0; r < m; ++r) {
+      const double v = x[r] * inverse(r);
+      x[r] = v;
+      const double* below = a.data() + static_cast<long>(r) * m;
+      for (int k = r + 1; k < m; ++k) x[k] -= v * below[k];
     }
   }
 }
 
-/// Solves L Lᵀ X = B in place, L from cholesky_factor (m by m), B m by any.
+/// Solves L Lᵀ X = B in place, L and its inverse pivots from cholesky_factor (m by m), B m by any.
 template <class Rhs>
-void cholesky_apply(const Eigen::MatrixXd& a, Rhs&& b) {
+void cholesky_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
   const int m = static_cast<int>(a.rows());
+  forward_apply(a, inverse, b);
   for (int col = 0; col < b.cols(); ++col) {
-    for (int r = 0; r < m; ++r) {  // L y = b
-      double v = b(r, col);
-      for (int k = 0; k < r; ++k) v -= a(r, k) * b(k, col);
-      b(r, col) = v / a(r, r);
-    }
-    for (int r = m - 1; r >= 0; --r) {  // Lᵀ x = y
-      double v = b(r, col);
-      for (int k = r + 1; k < m; ++k) v -= a(k, r) * b(k, col);
-      b(r, col) = v / a(r, r);
+    double* x = &b(0, col);
+    for (int r = m - 1; r >= 0; --r) {  // Lᵀ x = y: column r of L below the diagonal, times x below r
+      const double* below = a.data() + static_cast<long>(r) * m;
+      double v = x[r];
+      for (int k = r + 1; k < m; ++k) v -= below[k] * x[k];
+      x[r] = v * inverse(r);
     }
   }
 }
@@ -73,7 +91,7 @@ struct Candidate {
 void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std::vector<int>& chosen, double value,
                    std::vector<Candidate>& candidates) {
   thread_local Eigen::MatrixXd factor, rhs;
-  thread_local Eigen::VectorXd z, e, y;
+  thread_local Eigen::VectorXd z, e, y, inverse;
   const int m = static_cast<int>(chosen.size());
   y.resize(m);
   factor.resize(m, m);
@@ -86,17 +104,11 @@ void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std
     rhs(a, 1) = 1.0;
   }
   factor.diagonal().array() += 1e-12 * trace / m + 1e-300;
-  cholesky_factor(factor);
+  cholesky_factor(factor, inverse);
   // With Q_C = L Lᵀ and e = L⁻¹1, y_j = L⁻¹q_Cj: 1ᵀQ_C⁻¹1 = |e|², 1ᵀQ_C⁻¹q_Cj = e·y_j, q_CjᵀQ_C⁻¹q_Cj = |y_j|², so
   // each candidate needs one forward substitution.
-  auto forward = [&](auto& v) {  // v ← L⁻¹v
-    for (int r = 0; r < m; ++r) {
-      double t = v(r);
-      for (int k = 0; k < r; ++k) t -= factor(r, k) * v(k);
-      v(r) = t / factor(r, r);
-    }
-  };
-  cholesky_apply(factor, rhs);  // Q_C⁻¹ℓ_C and Q_C⁻¹1
+  auto forward = [&](Eigen::VectorXd& v) { forward_apply(factor, inverse, v); };  // v ← L⁻¹v
+  cholesky_apply(factor, inverse, rhs);  // Q_C⁻¹ℓ_C and Q_C⁻¹1
   const double ones = rhs.col(1).sum();  // 1ᵀQ_C⁻¹1
   const double lambda = (rhs.col(0).sum() - 1.0) / ones;
   z = rhs.col(0) - lambda * rhs.col(1);
@@ -139,17 +151,9 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   thread_local std::vector<int> free, kept;
   thread_local std::vector<char> is_free;
   thread_local Eigen::MatrixXd qf, rhs;
-  thread_local Eigen::VectorXd y;
-  auto value_of = [&] {  // wᵀQw − 2ℓᵀw over the allowed weights
-    double value = 0;
-    for (int a : allowed) {
-      if (w(a) == 0) continue;
-      double row = 0;
-      for (int b : allowed) row += q(b, a) * w(b);
-      value += w(a) * (row - 2 * l(a));
-    }
-    return value;
-  };
+  thread_local Eigen::VectorXd y, inverse;
+  // wᵀQw − 2ℓᵀw over the non-zero weights (all inside `allowed`).
+  auto value_of = [&] { return qp_value(q, l, w); };
   start.resize(allowed.size());
   double scale = 1e-300;
   for (size_t k = 0; k < allowed.size(); ++k) {
@@ -176,14 +180,14 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
       rhs.resize(m, 2);
       double trace = 0;
       for (int a = 0; a < m; ++a) {
-        for (int b = 0; b <= a; ++b) qf(a, b) = q(free[a], free[b]);  // cholesky_solve reads the lower triangle
+        for (int b = 0; b <= a; ++b) qf(a, b) = q(free[a], free[b]);  // cholesky_factor reads the lower triangle
         trace += qf(a, a);
         rhs(a, 0) = l(free[a]);
         rhs(a, 1) = 1.0;
       }
       qf.diagonal().array() += 1e-12 * trace / m + 1e-300;
-      cholesky_factor(qf);
-      cholesky_apply(qf, rhs);
+      cholesky_factor(qf, inverse);
+      cholesky_apply(qf, inverse, rhs);
       lambda = (rhs.col(0).sum() - 1.0) / rhs.col(1).sum();
       y = rhs.col(0) - lambda * rhs.col(1);
     }
