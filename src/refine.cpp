@@ -14,6 +14,9 @@ namespace hyperskin {
 
 using detail::Refiner;
 
+/// Most rounds of alternating projections for the rigid points of the flat (Refiner::rotations_in_span).
+constexpr int kSpanRounds = 50;
+
 void validate(const RefineOptions& options) {
   validate_declared(options);
   if (options.max_iterations > 0) return;
@@ -96,10 +99,12 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // The start: with rigid, the given rig made rigid.
   if (options.rigid) {
     // Three starts, keep the best: rigid motions of clusters (good when Step 3's corners are far from rigid, as on
-    // real data) seeded by the largest weights or spread over the trajectories, and the nearest rotations of Step 3's
-    // own transforms (exact when the animation is rigid and Step 3 found the true simplex).
+    // real data) seeded by the largest weights or spread over the trajectories, and rigid points of Step 3's flat
+    // found from its corners (rotations_in_span: exact when the animation is rigid, even where the corners are not;
+    // the corners' nearest rotations alone were not: E_RMS 0.0255 against 0.00015 on three separate tubes, 4 bones).
     auto polar = std::make_unique<Refiner>(*refiner);
-    polar->project_to_rotations();
+    polar->rotations_in_span(kSpanRounds);
+    polar->weights();
     polar->rigid_transforms();
     polar->weights();
     auto spread = std::make_unique<Refiner>(*refiner);

@@ -419,15 +419,16 @@ TEST(ExactRig, DenseWeights) {
   EXPECT_LT(exact_fit_error(s.animation, 6), 1e-3);
 }
 
-// Known to fail (issue 17, left open): the rigid refinement does not reach an exact rigid rig. Measured: the three
-// pieces with --rigid 1.09e-3, the four-influence rig with --rigid -K 4 1.47e-2 (the default affine fit of both
-// < 1e-5). Step 3's corners are not the true bones when no vertex moves with one bone alone, so none of the rigid
-// starts is exact, and the alternation converges too slowly to get there. Enable once fixed.
-TEST(ExactRig, DISABLED_RigidRefinementRecoversExactRigs) {
+// The rigid refinement too reaches exact rigid rigs, also where Step 3's corners are not the true bones (no vertex
+// moves with one bone alone): its start from the rigid points of the flat (Refiner::rotations_in_span) finds them.
+// Measured: the three pieces 3.3e-5, the four-influence rig with -K 4 1.7e-4, dense weights 1.4e-4 (with the corners'
+// nearest rotations as that start: 1.09e-3, 1.47e-2).
+TEST(ExactRig, RigidRefinementRecoversExactRigs) {
   const Animation pieces =
       side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)});
   EXPECT_LT(exact_fit_error(pieces, 4, true), 1e-3);
   EXPECT_LT(exact_fit_error(four_influences(), 8, true, 4), 1e-3);
+  EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 28, 48).animation, 6, true), 1e-3);
 }
 
 // Known to fail (issue 17, left open): 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices,
@@ -436,3 +437,4 @@ TEST(ExactRig, DISABLED_RigidRefinementRecoversExactRigs) {
 TEST(ExactRig, DISABLED_DenseWeightsOnAShortTube) {
   EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 8, 10).animation, 6), 1e-3);
 }
+

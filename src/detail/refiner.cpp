@@ -105,6 +105,50 @@ void Refiner::project_to_rotations() {
       set_transform_at(transforms_, p, j, nearest_rotation(transform_at(transforms_, p, j).leftCols<3>()));
 }
 
+void Refiner::rotations_in_span(int iterations) {
+  // The linear parts as columns, lin(9p + 3c + r, j) = L_pj(r, c), and the span's coordinates a (Σ a = 1): the point
+  // nearest to rotations R is the least-squares a of lin·a ≈ R, whose normal equations with the constraint (KKT) are
+  // [G 1; 1ᵀ 0] [a; μ] = [linᵀR; 1], G = linᵀlin (a tiny ridge for corners whose linear parts are dependent).
+  Eigen::MatrixXd lin(9 * P_, H_);
+  for (int j = 0; j < H_; ++j)
+    for (int p = 0; p < P_; ++p) lin.block<9, 1>(9 * p, j) = transform_at(transforms_, p, j).leftCols<3>().reshaped();
+  Eigen::MatrixXd kkt = Eigen::MatrixXd::Zero(H_ + 1, H_ + 1);
+  kkt.topLeftCorner(H_, H_) = lin.transpose() * lin;
+  kkt.topLeftCorner(H_, H_).diagonal().array() += 1e-10 * kkt.topLeftCorner(H_, H_).trace() / H_ + 1e-300;
+  kkt.block(0, H_, H_, 1).setOnes();
+  kkt.block(H_, 0, 1, H_).setOnes();
+  const Eigen::PartialPivLU<Eigen::MatrixXd> kkt_lu(kkt);
+  auto rotations = [&](const Eigen::VectorXd& a) {  // the nearest rotations of the linear parts at a, stacked as lin
+    const Eigen::VectorXd linear = lin * a;
+    Eigen::VectorXd rot(9 * P_);
+    for (int p = 0; p < P_; ++p)
+      rot.segment<9>(9 * p) = nearest_rotation(linear.segment<9>(9 * p).reshaped(3, 3)).reshaped();
+    return rot;
+  };
+  Eigen::MatrixXd result = transforms_;
+  parallel_blocks(H_, 1, [&](int j, int) {
+    if (j < static_cast<int>(locked_.size()) && locked_[j]) return;
+    Eigen::VectorXd a = Eigen::VectorXd::Unit(H_, j), rhs(H_ + 1);
+    for (int it = 0; it < iterations; ++it) {
+      rhs.head(H_) = lin.transpose() * rotations(a);
+      rhs(H_) = 1.0;
+      const Eigen::VectorXd next = kkt_lu.solve(rhs).head(H_);
+      const double change = (next - a).cwiseAbs().maxCoeff();
+      if (!next.allFinite()) break;
+      a = next;
+      if (change < 1e-12) break;
+    }
+    result.col(j) = transforms_ * a;
+    const Eigen::VectorXd rot = rotations(a);
+    for (int p = 0; p < P_; ++p) {
+      Eigen::Matrix<double, 3, 4> t = transform_at(result, p, j);
+      t.leftCols<3>() = rot.segment<9>(9 * p).reshaped(3, 3);
+      set_transform_at(result, p, j, t);
+    }
+  });
+  transforms_ = std::move(result);
+}
+
 void Refiner::rigid_start(int rounds, bool from_weights) {
   std::vector<int> label(n_);
   if (from_weights) {

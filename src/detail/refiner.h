@@ -47,6 +47,13 @@ class Refiner {
   void rigid_transforms();
   /// Replaces every transform's linear part by its nearest rotation.
   void project_to_rotations();
+  /// Every (unlocked) handle's transforms become a rigid point of the affine span of all handles' transforms (in
+  /// Step 3's rig: of the flat), the one that alternating projections started at the handle itself reach: the linear
+  /// parts' nearest rotations in every pose, then the point of the span whose linear parts are nearest to them (a
+  /// least-squares problem in the H affine coordinates), until the coordinates settle (at most `iterations` rounds).
+  /// Its translations are the span point's. When the animation is rigid, the true bones are rigid points of the flat
+  /// even where Step 3's corners are not (no vertex moves with one bone alone), and this finds them from the corners.
+  void rotations_in_span(int iterations);
   /// Weights given the transforms, colour by colour (one colour without smoothness), with at most max_influences
   /// non-zeros per vertex.
   void weights();
