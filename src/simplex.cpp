@@ -16,6 +16,9 @@
 namespace hyperskin {
 namespace {
 
+/// Above this many points the row LPs check the points nearest to the moving facets first (RowConstraints::nearest).
+constexpr int kNearestFrom = 20000;
+
 /// Moves every facet of the simplex X out just far enough that all points are inside:
 /// X ← (X + δ e_lastᵀ) / (1 + Σδ) with δ_j = max(0, −min_i w_ij). Keeps 1ᵀX = e_lastᵀ.
 /// @param[in,out] x    (d+1) by (d+1) barycentric map
@@ -107,10 +110,8 @@ SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd
       // Row j of X moves facet j; the last facet (row d = e − Σ other rows) moves with it.
       // Barycentric coordinates j and d of every point (only these two rows of X·hom are needed: O(N·d), not
       // O(N·d²), which mattered at 200 000 points).
-      Eigen::MatrixXd w(2, n);
-      w.row(0).noalias() = x.row(j) * hom;
-      w.row(1).noalias() = x.row(d) * hom;
-      const Eigen::VectorXd upper = (w.row(0) + w.row(1)).transpose();
+      const Eigen::VectorXd now = (x.row(j) * hom).transpose(), last = (x.row(d) * hom).transpose();
+      const Eigen::VectorXd upper = now + last;
       // With c = column j of B⁻¹ (B = X's leading d by d block), det B_new / det B = cᵀ y_new; the current row gives 1.
       const Eigen::MatrixXd b_inv = x.topLeftCorner(d, d).inverse();
       Eigen::VectorXd objective = Eigen::VectorXd::Zero(d + 1);
@@ -118,21 +119,31 @@ SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd
       // Working set: the points closest to facet j and to the last facet.
       const int take = std::min(n, options.working_set);
       std::vector<int> seed;
-      for (int row : {0, 1}) {
+      // And the points that the LP checks first: with many points, the tenth nearest to each of the two facets.
+      const int near = n > kNearestFrom ? n / 10 : 0;
+      std::vector<int> nearest;
+      for (const Eigen::VectorXd* w : {&now, &last}) {
         std::vector<int> idx(n);
         std::iota(idx.begin(), idx.end(), 0);
-        std::partial_sort(idx.begin(), idx.begin() + take, idx.end(),
-                          [&](int a, int b) { return w(row, a) < w(row, b); });
+        auto closer = [&](int a, int b) { return (*w)(a) < (*w)(b); };
+        if (near > take) {
+          std::nth_element(idx.begin(), idx.begin() + near, idx.end(), closer);
+          nearest.insert(nearest.end(), idx.begin(), idx.begin() + near);
+        }
+        std::partial_sort(idx.begin(), idx.begin() + take, near > take ? idx.begin() + near : idx.end(), closer);
         seed.insert(seed.end(), idx.begin(), idx.begin() + take);
       }
+      std::sort(nearest.begin(), nearest.end());
+      nearest.erase(std::unique(nearest.begin(), nearest.end()), nearest.end());
       const Eigen::VectorXd current = x.row(j).transpose();
       Eigen::VectorXd best = current;
       double best_ratio = 1.0;
       // Maximise cᵀy (keeps the orientation); only where that gains nothing, try the flipped orientation (minimise).
       // Measured on horse-gallop H=30 this halves the LPs at no loss in volume.
+      const RowConstraints constraints{hom, upper, nearest};
       for (double sign : {1.0, -1.0}) {
         Eigen::VectorXd answer;
-        if (!solve_row_lp(solver, hom, upper, sign * objective, current, seed, answer)) continue;
+        if (!solve_row_lp(solver, constraints, sign * objective, current, seed, answer)) continue;
         const double ratio = std::abs(objective.dot(answer));
         if (ratio > best_ratio * (1 + 1e-12)) best_ratio = ratio, best = answer;
         if (best_ratio > 1.0 + 1e-9) break;

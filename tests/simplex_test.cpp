@@ -68,6 +68,59 @@ TEST_P(SimplexRecovery, CornersOfASampledSimplexAreRecovered) {
 INSTANTIATE_TEST_SUITE_P(Dimensions, SimplexRecovery,
                          ::testing::Combine(::testing::Values(1, 2, 3, 5, 9, 20), ::testing::Bool()));
 
+TEST(Simplex, ManyPointsRecoverTheSimplexTooWhenTheNearestAreCheckedFirst) {
+  // Above 20 000 points each row LP checks the tenth of the points nearest to its two facets first, and all of them
+  // only when those hold (RowConstraints::nearest): the result must still be the true simplex, enclosing every point.
+  const int d = 6;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd corners(d, d + 1);
+  for (int k = 0; k < corners.size(); ++k) corners.data()[k] = gauss(rng);
+  Eigen::MatrixXd bary(d + 1, 30000 + d + 1);
+  bary << Eigen::MatrixXd::Identity(d + 1, d + 1), sparse_barycentric(30000, d + 1, 3, 17);
+  const Eigen::MatrixXd points = corners * bary;
+  const SimplexResult r = min_volume_simplex(points);
+  EXPECT_LT(corner_error(corners, r.corners), 1e-6);
+  EXPECT_GE(r.weights.minCoeff(), 0.0);
+  EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+TEST(RowLp, ChecksEveryPointOnceTheNearestOnesHold) {
+  // The row LP of facet 0 (with the last facet) for points in a triangle, from a triangle twice as large. Told to
+  // check first the points farthest from the facets (none of which an answer violates), it must still bring in the
+  // others and reach the same optimum, feasible for every point.
+  const Eigen::MatrixXd corners = (Eigen::MatrixXd(2, 3) << 0, 1, 0, 0, 0, 1).finished();
+  const int n = 3000;
+  Eigen::MatrixXd hom(3, n);
+  hom.topRows(2) = corners * sparse_barycentric(n, 3, 3, 9);
+  hom.row(2).setOnes();
+  Eigen::MatrixXd big(3, 3);
+  big.topRows(2) = (2.0 * corners).colwise() - Eigen::Vector2d(1.0 / 3, 1.0 / 3);
+  big.row(2).setOnes();
+  const Eigen::MatrixXd x = big.inverse();
+  const Eigen::VectorXd now = (x.row(0) * hom).transpose(), upper = now + (x.row(2) * hom).transpose();
+  Eigen::VectorXd objective = Eigen::VectorXd::Zero(3);
+  objective.head(2) = x.topLeftCorner(2, 2).inverse().col(0);
+  const std::vector<int> seed = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9};
+  std::vector<int> farthest(n);
+  std::iota(farthest.begin(), farthest.end(), 0);
+  std::partial_sort(farthest.begin(), farthest.begin() + 100, farthest.end(), [&](int a, int b) {
+    return std::min(now(a), upper(a) - now(a)) > std::min(now(b), upper(b) - now(b));
+  });
+  farthest.resize(100);
+  const std::vector<int> all;
+  Eigen::VectorXd plain, screened;
+  ASSERT_TRUE(detail::solve_row_lp(detail::RowLpSolver::dense, {hom, upper, all}, objective, x.row(0).transpose(), seed,
+                                   plain));
+  ASSERT_TRUE(detail::solve_row_lp(detail::RowLpSolver::dense, {hom, upper, farthest}, objective,
+                                   x.row(0).transpose(), seed, screened));
+  const Eigen::VectorXd values = hom.transpose() * screened;
+  EXPECT_GE(values.minCoeff(), -1e-9);
+  EXPECT_LE((values - upper).maxCoeff(), 1e-9);
+  EXPECT_NEAR(objective.dot(screened), objective.dot(plain), 1e-9 * std::abs(objective.dot(plain)));
+  EXPECT_GT(objective.dot(plain), 1.5 * objective.dot(x.row(0).transpose()));  // the facet did move
+}
+
 TEST(Simplex, DenseAndClpRowLpsBothShrinkAnOversizedSimplex) {
   // No pure points and a start far from the answer, in 12 dimensions: with either LP solver the sweeps must enclose
   // every point and shrink the start (millions of times the true volume) to within twice the true volume. (The

@@ -1,6 +1,7 @@
 #include "row_lp.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "clp_row_lp.h"
 #include "dense_lp.h"
@@ -10,8 +11,10 @@ namespace {
 
 /// The cutting-plane loop around either solver (Lp: DenseRowLp or ClpRowLp).
 template <class Lp>
-bool cutting_planes(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, const Eigen::VectorXd& objective,
-                    const Eigen::VectorXd& current, const std::vector<int>& seed, Eigen::VectorXd& answer) {
+bool cutting_planes(const RowConstraints& constraints, const Eigen::VectorXd& objective, const Eigen::VectorXd& current,
+                    const std::vector<int>& seed, Eigen::VectorXd& answer) {
+  const Eigen::MatrixXd& hom = constraints.hom;
+  const Eigen::VectorXd& upper = constraints.upper;
   const int m = static_cast<int>(hom.rows()), n = static_cast<int>(hom.cols());
   double radius = 10.0 * (current.cwiseAbs().maxCoeff() + 1.0);
   Lp lp(objective, current, radius);
@@ -28,11 +31,17 @@ bool cutting_planes(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, co
   for (int round = 0; round < 200; ++round) {
     if (!lp.solve()) return false;
     answer = lp.solution();
-    const Eigen::VectorXd values = hom.transpose() * answer;
+    // The points nearest to the facets first; all of them once those hold (at 200 000 points a pass over all of them
+    // in every round cost 10 of Step 3's 15 s).
     std::vector<std::pair<double, int>> violated;
-    for (int i = 0; i < n; ++i) {
-      const double v = std::max(-values(i), values(i) - upper(i));
+    auto check = [&](int i, double value) {
+      const double v = std::max(-value, value - upper(i));
       if (v > tolerance) violated.emplace_back(-v, i);
+    };
+    for (int i : constraints.nearest) check(i, hom.col(i).dot(answer));
+    if (violated.empty()) {
+      const Eigen::VectorXd values = hom.transpose() * answer;
+      for (int i = 0; i < n; ++i) check(i, values(i));
     }
     const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();
     if (violated.empty() && !at_box) return true;
@@ -53,12 +62,11 @@ bool cutting_planes(const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper, co
 
 }  // namespace
 
-bool solve_row_lp(RowLpSolver solver, const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper,
-                  const Eigen::VectorXd& objective, const Eigen::VectorXd& current, const std::vector<int>& seed,
-                  Eigen::VectorXd& answer) {
+bool solve_row_lp(RowLpSolver solver, const RowConstraints& constraints, const Eigen::VectorXd& objective,
+                  const Eigen::VectorXd& current, const std::vector<int>& seed, Eigen::VectorXd& answer) {
   // The dense solver, with Clp as the fallback should it fail (it has not on the shared datasets).
-  return (solver == RowLpSolver::dense && cutting_planes<DenseRowLp>(hom, upper, objective, current, seed, answer)) ||
-         cutting_planes<ClpRowLp>(hom, upper, objective, current, seed, answer);
+  return (solver == RowLpSolver::dense && cutting_planes<DenseRowLp>(constraints, objective, current, seed, answer)) ||
+         cutting_planes<ClpRowLp>(constraints, objective, current, seed, answer);
 }
 
 }  // namespace hyperskin::detail

@@ -2,8 +2,8 @@
 /// @file row_lp.h
 /// One row LP of Step 3 (Chan et al.'s MVES, simplex.h): the best cᵀy over a row y of the barycentric map X,
 /// subject to 0 ≤ ũ_iᵀy ≤ s_i for every point i, solved by cutting planes: solve on a working set (the seed points
-/// first), bring in the most violated of all points, and grow the box around the current row whenever the answer
-/// touches it. The LPs themselves go to the dense dual simplex (dense_lp.h), with Clp (clp_row_lp.h) as the fallback.
+/// first), bring in the most violated points (of the nearest to the moving facets, when the caller names them, and of
+/// all points once those hold), and grow the box around the current row whenever the answer touches it. The LPs themselves go to the dense dual simplex (dense_lp.h), with Clp (clp_row_lp.h) as the fallback.
 
 #include <hyperskin/simplex.h>
 
@@ -16,17 +16,23 @@ namespace hyperskin::detail {
 /// alone (for the tests, which check that both reach the same simplices).
 enum class RowLpSolver { dense, clp };
 
-/// Solves one row LP.
-/// @param[in]  hom        (d+1) by N homogeneous points [u; 1]
-/// @param[in]  upper      N upper bounds s_i (the points' two barycentric coordinates that the row moves, summed)
+/// The points' constraints as the cutting planes see them.
+struct RowConstraints {
+  const Eigen::MatrixXd& hom;    ///< (d+1) by N homogeneous points ũ_i = [u_i; 1]
+  const Eigen::VectorXd& upper;  ///< N upper bounds s_i (the two barycentric coordinates that the row moves, summed)
+  /// The points checked in every round (those nearest to the two facets that move, which are the ones an answer
+  /// violates first); all N only once none of these is violated. Empty: all N every round.
+  const std::vector<int>& nearest;
+};
+
+/// Solves one row LP (see the file comment): 0 ≤ ũ_iᵀy ≤ s_i for every point.
 /// @param[in]  objective  c (d+1), maximised
 /// @param[in]  current    the current row (feasible)
 /// @param[in]  seed       the first working set
 /// @param[out] answer     the optimal row
 /// @return false if every solver failed (the caller keeps the current row)
-bool solve_row_lp(RowLpSolver solver, const Eigen::MatrixXd& hom, const Eigen::VectorXd& upper,
-                  const Eigen::VectorXd& objective, const Eigen::VectorXd& current, const std::vector<int>& seed,
-                  Eigen::VectorXd& answer);
+bool solve_row_lp(RowLpSolver solver, const RowConstraints& constraints, const Eigen::VectorXd& objective,
+                  const Eigen::VectorXd& current, const std::vector<int>& seed, Eigen::VectorXd& answer);
 
 /// min_volume_simplex (simplex.h) with the row LPs' solver chosen.
 SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd& points,
