@@ -400,16 +400,20 @@ TEST(ExactRig, BonesThatMoveLittle) {
   EXPECT_LT(exact_fit_error(s.animation, 4), 1e-3);
 }
 
-// Known to be fragile (issue 17, left open): bone 3 follows bone 2 in the first 27 of 30 poses and has its own motion
-// only in the last 3. The GCC build reaches E_RMS < 1e-5, the clang ASan + UBSan build of the CI 2.38: rounding
-// decides which local minimum the fit ends in. Enable once the start is robust.
-TEST(ExactRig, DISABLED_BoneThatMovesInFewPoses) {
-  SyntheticAnimation s = rigid_tube(4, 30, 26, 24, 0.6, 0.1);
-  Rig rig = s.truth;
-  for (int p = 0; p < 27; ++p) rig.transforms.block(12 * p, 3, 12, 1) = rig.transforms.block(12 * p, 2, 12, 1);
-  Animation a = s.animation;
-  a.poses = skin(a.rest, rig);
-  EXPECT_LT(exact_fit_error(a, 4), 1e-3);
+// Bone 3 follows bone 2 in the first 27 of 30 poses and has its own motion only in the last 3. PCA's starts for
+// Step 2 miss it (11 of 40 seeds ended at E_RMS 1.3–3.2, and rounding decided which: seed 26 passed with GCC and
+// failed in the CI's clang build); the start from rigid clusters of the trajectories finds it (all 40 < 1e-5, with
+// --rigid too). The seeds below include those that failed.
+TEST(ExactRig, BoneThatMovesInFewPoses) {
+  for (unsigned seed : {24u, 26u, 33u, 35u, 36u}) {
+    SyntheticAnimation s = rigid_tube(4, 30, seed, 24, 0.6, 0.1);
+    Rig rig = s.truth;
+    for (int p = 0; p < 27; ++p) rig.transforms.block(12 * p, 3, 12, 1) = rig.transforms.block(12 * p, 2, 12, 1);
+    Animation a = s.animation;
+    a.poses = skin(a.rest, rig);
+    EXPECT_LT(exact_fit_error(a, 4), 1e-3) << "seed " << seed;
+    EXPECT_LT(exact_fit_error(a, 4, true), 1e-3) << "seed " << seed << ", rigid";
+  }
 }
 
 TEST(ExactRig, FourInfluences) { EXPECT_LT(exact_fit_error(four_influences(), 8), 1e-3); }
@@ -434,7 +438,10 @@ TEST(ExactRig, RigidRefinementRecoversExactRigs) {
 // Known to fail (issue 17, left open): 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices,
 // 30 poses). Step 2 converges very slowly there: E_RMS 0.50 by default, 0.15 after 2714 iterations with
 // --flat-tol 1e-6; the start trials and start fractions do not help (0.50–6.9). With 20 or 48 rings it is exact.
+// Over seeds 100–109 (after the start from rigid clusters): 2 of 10 above 1e-3 (worst 0.47), with --rigid 5 of 10
+// (worst 0.048).
 TEST(ExactRig, DISABLED_DenseWeightsOnAShortTube) {
   EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 8, 10).animation, 6), 1e-3);
 }
+
 

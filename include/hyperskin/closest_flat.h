@@ -19,7 +19,8 @@ namespace hyperskin {
 
 struct ClosestFlatOptions {
   /// Fraction of vertices (those with the lowest Step-1 residual) whose transforms seed the PCA start. 0 = automatic:
-  /// several fractions are tried and the start with the lowest energy after a few iterations is kept.
+  /// several fractions are tried, and the flat through the rigid motions of clusters of the trajectories (k-means with
+  /// rigid motions), and the start with the lowest energy after a few iterations is kept.
   double start_fraction = 0.0;
   /// Iterations run from each candidate start in the automatic choice.
   int start_trial_iterations = 4;
@@ -48,7 +49,8 @@ struct ClosestFlatOptions {
 /// The declarations of ClosestFlatOptions (options.h).
 inline constexpr std::array kClosestFlatOptions = {
     declare("start_fraction", &ClosestFlatOptions::start_fraction, OptionGroup::solver, closed(0, 1),
-            "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several, keep the best)"),
+            "Step 2: fraction of best-fitted vertices for the PCA start (0 = try several and a start from rigid "
+            "clusters of the trajectories, keep the best)"),
     declare("start_trials", &ClosestFlatOptions::start_trial_iterations, OptionGroup::solver, closed(0, 100),
             "Step 2: iterations run from each candidate start"),
     declare("flat_max_iters", &ClosestFlatOptions::max_iterations, OptionGroup::solver, closed(0, 100000),
@@ -76,7 +78,7 @@ struct ClosestFlatResult {
   double squared_error = 0;     ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
   int iterations = 0;           ///< local/global iterations run on all vertices (after the start)
   int coarse_iterations = 0;    ///< iterations run on the coarse subset first (see subsample_vertices)
-  double start_fraction = 0;    ///< the start fraction used
+  double start_fraction = 0;    ///< the start fraction used (0: the start from rigid clusters won)
   std::vector<double> history;  ///< unweighted squared error after each iteration
   bool stopped_early = false;   ///< the progress callback asked to stop
 };

@@ -160,13 +160,9 @@ void Refiner::rigid_start(int rounds, bool from_weights) {
   } else {
     label = trajectory_clusters(vbar_, poses_, H_);
   }
-  fit_cluster_motions(vbar_, poses_, label, from_weights ? &coords_ : nullptr, transforms_);
-  // Then rounds of k-means with rigid motions: every vertex joins the handle whose motion explains its trajectory
-  // best, and every handle's motion is re-fitted to its vertices.
-  for (int round = 0; round < rounds; ++round) {
-    if (relabel_by_motion(vbar_, poses_, transforms_, label) == 0) break;
-    fit_cluster_motions(vbar_, poses_, label, nullptr, transforms_);
-  }
+  // The clusters' rigid motions, then rounds of k-means with rigid motions: every vertex joins the handle whose
+  // motion explains its trajectory best, and every handle's motion is re-fitted to its vertices.
+  rigid_kmeans(vbar_, poses_, rounds, from_weights ? &coords_ : nullptr, label, transforms_);
   // A handle that no cluster fitted still has Step 3's affine transform (or none): make it a rotation too, so that
   // the rig is rigid whatever weights it gets later.
   project_to_rotations();

@@ -104,6 +104,15 @@ void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& pos
   });
 }
 
+void rigid_kmeans(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int rounds, const Eigen::MatrixXd* fallback,
+                  std::vector<int>& label, Eigen::MatrixXd& transforms) {
+  fit_cluster_motions(vbar, poses, label, fallback, transforms);
+  for (int round = 0; round < rounds; ++round) {
+    if (relabel_by_motion(vbar, poses, transforms, label) == 0) break;
+    fit_cluster_motions(vbar, poses, label, nullptr, transforms);
+  }
+}
+
 int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
                       std::vector<int>& label) {
   const int n = static_cast<int>(vbar.cols()), H = static_cast<int>(transforms.cols());

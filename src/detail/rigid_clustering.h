@@ -28,6 +28,15 @@ std::vector<int> trajectory_clusters(const Eigen::MatrixXd& vbar, const Eigen::M
 void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const std::vector<int>& label,
                          const Eigen::MatrixXd* fallback, Eigen::MatrixXd& transforms);
 
+/// k-means with rigid motions (Le & Deng 2012): every handle's transforms become the rigid motion of the vertices
+/// labelled with it (fit_cluster_motions), then up to `rounds` rounds of relabel_by_motion and fitting again, until no
+/// vertex changes cluster.
+/// @param[in]     fallback    as for fit_cluster_motions (H by N weights, or null)
+/// @param[in,out] label       N labels in [0, H)
+/// @param[in,out] transforms  12P by H (a handle that no cluster fits keeps its own)
+void rigid_kmeans(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int rounds, const Eigen::MatrixXd* fallback,
+                  std::vector<int>& label, Eigen::MatrixXd& transforms);
+
 /// One k-means round with rigid motions: every vertex joins the handle whose transforms explain its trajectory best.
 /// @return the number of vertices that changed cluster
 int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
