@@ -117,14 +117,18 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     Animation sub;
     sub.rest.resize(count, 3);
     sub.poses.resize(animation.poses.rows(), count);
-    Eigen::MatrixXd sub_transforms(vertex_transforms.rows(), count);
+    // The subset's Step-1 transforms: when Step 1 computed only those (coarse_only), they are used as they are (a
+    // copy was 192 MB of the peak at 200 000 vertices, 100 poses, a 20 000-vertex level).
+    Eigen::MatrixXd gathered;
     Eigen::VectorXd sub_errors(count);
+    if (!coarse_only) gathered.resize(vertex_transforms.rows(), count);
     for (int k = 0; k < count; ++k) {
       sub.rest.row(k) = animation.rest.row(picked[k]);
       sub.poses.col(k) = animation.poses.col(picked[k]);
-      sub_transforms.col(k) = vertex_transforms.col(coarse_only ? k : picked[k]);
+      if (!coarse_only) gathered.col(k) = vertex_transforms.col(picked[k]);
       sub_errors(k) = vertex_errors(coarse_only ? k : picked[k]);
     }
+    const Eigen::MatrixXd& sub_transforms = coarse_only ? vertex_transforms : gathered;
     auto coarse_progress = [&](const Progress& event) {
       Progress e = event;
       e.message = "coarse (" + std::to_string(count) + " vertices) " + e.message;
