@@ -159,17 +159,20 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return vertex_errors(a) < vertex_errors(b); });
     std::vector<double> fractions = {options.start_fraction};
     if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
+    const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
     Start best;
+    auto try_start = [&](State s, double fraction, const std::string& name) {  // kept if best after the trials
+      Iteration iterate(solver, options);
+      for (int it = 0; it < trials; ++it) s = iterate(s);
+      report(name, -1, s.error);
+      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0};
+    };
     for (double fraction : fractions) {
       if (stop && best.state.flat.size() > 0) break;
       const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
-      State s = solver.evaluate(detail::pca_start(vertex_transforms, order, count, handles), weighted);
-      Iteration iterate(solver, options);
-      const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
-      for (int it = 0; it < trials; ++it) s = iterate(s);
-      report("start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices",
-             -1, s.error);
-      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0};
+      try_start(solver.evaluate(detail::pca_start(vertex_transforms, order, count, handles), weighted), fraction,
+                "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) +
+                    "% of vertices");
     }
     // And the flat through rigid motions of clusters of the trajectories (k-means with rigid motions, as the rigid
     // refinement starts): PCA misses a bone whose motion differs from another's in a few poses only (a tube whose
@@ -182,11 +185,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
       std::vector<int> label = detail::trajectory_clusters(vbar, animation.poses, handles);
       Eigen::MatrixXd motions = best.state.flat;  // for a handle that no cluster fits
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
-      State s = solver.evaluate(motions, weighted);
-      Iteration iterate(solver, options);
-      for (int it = 0; it < options.start_trial_iterations; ++it) s = iterate(s);
-      report("start from rigid clusters of the trajectories", -1, s.error);
-      if (s.error < best.state.error) best = {std::move(s), 0.0, 0};
+      try_start(solver.evaluate(motions, weighted), 0.0, "start from rigid clusters of the trajectories");
     }
     return best;
   };
