@@ -9,15 +9,15 @@ namespace hyperskin::detail {
 
 double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
   thread_local std::vector<int> support;  // kept from call to call (this runs several times per vertex and pass)
-  thread_local Eigen::VectorXd product;
   support.clear();
   for (int a = 0; a < w.size(); ++a)
     if (w(a) != 0) support.push_back(a);
-  // Q w as a sum of columns (contiguous multiply-adds, no chain of dependent additions), then wᵀ(Qw − 2ℓ).
-  product.setZero(w.size());
-  for (int b : support) product += w(b) * q.col(b);
   double value = 0;
-  for (int a : support) value += w(a) * (product(a) - 2 * l(a));
+  for (int a : support) {
+    double row = 0;
+    for (int b : support) row += q(b, a) * w(b);
+    value += w(a) * (row - 2 * l(a));
+  }
   return value;
 }
 
