@@ -83,16 +83,36 @@ std::vector<int> coarse_vertices(int num_vertices, int num_poses, int count, int
   return detail::stratified_sample(num_vertices, count);
 }
 
-ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
-                                   const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
-                                   const ProgressCallback& progress) {
+std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int count, int handles) {
+  std::vector<int> level = coarse_vertices(num_vertices, num_poses, count, handles);
+  while (!level.empty()) {
+    const std::vector<int> next = coarse_vertices(static_cast<int>(level.size()), num_poses, count, handles);
+    if (next.empty()) break;
+    std::vector<int> composed(next.size());
+    for (size_t k = 0; k < next.size(); ++k) composed[k] = level[next[k]];
+    level = std::move(composed);
+  }
+  return level;
+}
+
+namespace {
+
+/// fit_closest_flat; `release`, if not null, is vertex_transforms itself, to be freed once the start is chosen.
+ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                               Eigen::MatrixXd* release, const Eigen::VectorXd& vertex_errors, int handles,
+                               const ClosestFlatOptions& options, const ProgressCallback& progress) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   validate_declared(options);
   if (handles < 1) throw Error::about_options("{handles} must be at least 1 (got " + std::to_string(handles) + ")");
   const std::vector<int> picked = coarse_vertices(n, P, options.subsample_vertices, handles);
-  const bool coarse_only = !picked.empty() && vertex_transforms.cols() == static_cast<Eigen::Index>(picked.size());
-  if (vertex_transforms.rows() != 12 * P || (vertex_transforms.cols() != n && !coarse_only) ||
-      vertex_errors.size() != vertex_transforms.cols())
+  // Step 1's transforms: of every vertex, of this level's coarse vertices (coarse_only), or of the innermost level's
+  // (innermost_only: handed down the levels as they are).
+  const Eigen::Index m = vertex_transforms.cols();
+  const bool coarse_only = !picked.empty() && m == static_cast<Eigen::Index>(picked.size());
+  const bool innermost_only =
+      !picked.empty() && !coarse_only && m != n &&
+      m == static_cast<Eigen::Index>(innermost_coarse_vertices(n, P, options.subsample_vertices, handles).size());
+  if (vertex_transforms.rows() != 12 * P || (m != n && !coarse_only && !innermost_only) || vertex_errors.size() != m)
     throw Error(ErrorCode::InvalidArgument, "fit_closest_flat: the vertex transforms do not match the animation");
 
   const auto started = std::chrono::steady_clock::now();
@@ -117,18 +137,18 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     Animation sub;
     sub.rest.resize(count, 3);
     sub.poses.resize(animation.poses.rows(), count);
-    // The subset's Step-1 transforms: when Step 1 computed only those (coarse_only), they are used as they are (a
-    // copy was 192 MB of the peak at 200 000 vertices, 100 poses, a 20 000-vertex level).
+    // The subset's Step-1 transforms: when Step 1 computed only those (coarse_only) or only the innermost level's,
+    // they are used as they are (a copy was 192 MB of the peak at 200 000 vertices, 100 poses, a 20 000-vertex level).
+    const bool as_given = coarse_only || innermost_only;
     Eigen::MatrixXd gathered;
-    Eigen::VectorXd sub_errors(count);
-    if (!coarse_only) gathered.resize(vertex_transforms.rows(), count);
+    Eigen::VectorXd sub_errors = as_given ? vertex_errors : Eigen::VectorXd(count);
+    if (!as_given) gathered.resize(vertex_transforms.rows(), count);
     for (int k = 0; k < count; ++k) {
       sub.rest.row(k) = animation.rest.row(picked[k]);
       sub.poses.col(k) = animation.poses.col(picked[k]);
-      if (!coarse_only) gathered.col(k) = vertex_transforms.col(picked[k]);
-      sub_errors(k) = vertex_errors(coarse_only ? k : picked[k]);
+      if (!as_given) gathered.col(k) = vertex_transforms.col(picked[k]), sub_errors(k) = vertex_errors(picked[k]);
     }
-    const Eigen::MatrixXd& sub_transforms = coarse_only ? vertex_transforms : gathered;
+    const Eigen::MatrixXd& sub_transforms = as_given ? vertex_transforms : gathered;
     auto coarse_progress = [&](const Progress& event) {
       Progress e = event;
       e.message = "coarse (" + std::to_string(count) + " vertices) " + e.message;
@@ -138,17 +158,19 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
       return go;
     };
     const ClosestFlatResult coarse =
-        fit_closest_flat(sub, sub_transforms, sub_errors, handles, options, coarse_progress);
+        closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress);
     Start start{{}, coarse.start_fraction, coarse.iterations};
-    if (coarse.flat.allFinite()) {
-      start.state = solver.evaluate(coarse.flat, weighted);
-    } else {  // a safety net: start from the coarse vertices' PCA instead
-      std::vector<int> order(count);
+    Eigen::MatrixXd flat = coarse.flat;
+    if (!flat.allFinite()) {  // a safety net: start from the PCA of the coarse vertices' transforms instead
+      const int known = static_cast<int>(sub_errors.size());
+      std::vector<int> order(known);
       std::iota(order.begin(), order.end(), 0);
       std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return sub_errors(a) < sub_errors(b); });
-      start.state = solver.evaluate(
-          detail::pca_start(sub_transforms, order, std::max(count / 2, std::min(count, handles)), handles), weighted);
+      flat = detail::pca_start(sub_transforms, order, std::max(known / 2, std::min(known, handles)), handles);
     }
+    gathered = Eigen::MatrixXd();
+    if (release) *release = Eigen::MatrixXd();  // before the first local step on all vertices
+    start.state = solver.evaluate(flat, weighted);
     report("coarse flat on all vertices", -1, start.state.error);
     return start;
   };
@@ -190,13 +212,15 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     return best;
   };
   Start start = picked.empty() ? pca_start() : coarse_start();
+  if (release) *release = Eigen::MatrixXd();  // (not read past the start)
   result.start_fraction = start.fraction;
   result.coarse_iterations = start.coarse_iterations;
 
   // The main iteration, until the objective stalls over a window of iterations. The flat kept is the one with the
   // lowest plain error seen (the weighted objective can fall while the plain error rises).
   State current = std::move(start.state);
-  State best = current;
+  Eigen::MatrixXd best_flat = current.flat;  // (only the flat: its coordinates are 8·H·N bytes)
+  double best_error = current.error;
   // An exact fit: below this the energy is rounding noise (the local step evaluates it as zᵀQz − 2ℓᵀz + |v'|²).
   const double floor = 1e-15 * solver.target_energy();
   std::vector<double> objectives = {current.objective};
@@ -207,7 +231,7 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
     ++iteration;
     objectives.push_back(current.objective);
     result.history.push_back(current.error);
-    if (current.error < best.error) best = current;
+    if (current.error < best_error) best_flat = current.flat, best_error = current.error;
     report((weighted ? "weighted iteration " : "iteration ") + std::to_string(iteration), iteration, current.error);
     const int k = static_cast<int>(objectives.size()) - 1;
     if (k >= options.tolerance_window &&
@@ -218,11 +242,26 @@ ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::Matr
   result.iterations = iteration;
 
   // Every vertex projected onto the best flat.
-  State final_state = solver.evaluate(best.flat, false);
+  current = State();
+  State final_state = solver.evaluate(best_flat, false);
   result.flat = std::move(final_state.flat);
   result.coords = std::move(final_state.coords);
   result.squared_error = final_state.error;
   return result;
+}
+
+}  // namespace
+
+ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                                   const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
+                                   const ProgressCallback& progress) {
+  return closest_flat(animation, vertex_transforms, nullptr, vertex_errors, handles, options, progress);
+}
+
+ClosestFlatResult fit_closest_flat(const Animation& animation, Eigen::MatrixXd&& vertex_transforms,
+                                   const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
+                                   const ProgressCallback& progress) {
+  return closest_flat(animation, vertex_transforms, &vertex_transforms, vertex_errors, handles, options, progress);
 }
 
 }  // namespace hyperskin

@@ -77,16 +77,17 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   unit.poses = (animation.poses - centre.replicate(P, n)) / scale;
 
   auto t = std::chrono::steady_clock::now();
-  // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the coarse vertices only.
-  const std::vector<int> coarse = coarse_vertices(n, P, options.closest_flat.subsample_vertices, H);
-  // (Step 1's 12P transforms per vertex are freed as soon as Step 2 is done with them.)
+  // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the innermost coarse level's vertices only.
+  const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, H);
+  // (Step 1's 12P transforms per vertex are freed as soon as Step 2 has chosen its start.)
   VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   result.seconds_vertex_transforms = seconds_since(t);
   relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms,
                  true});
 
   t = std::chrono::steady_clock::now();
-  ClosestFlatResult step2 = fit_closest_flat(unit, step1.transforms, step1.errors, H, options.closest_flat, relay);
+  ClosestFlatResult step2 =
+      fit_closest_flat(unit, std::move(step1.transforms), step1.errors, H, options.closest_flat, relay);
   step1 = {};
   result.seconds_closest_flat = seconds_since(t);
   result.flat_iterations = step2.iterations;

@@ -134,23 +134,22 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
       refiner->weights();
       if (options.solve_rest) refiner->rest_positions();
       double next = refiner->objective();
-      if (extrapolate) {
-        auto longer = std::make_unique<Refiner>(*refiner);
-        longer->extrapolate_from(*before, step);
-        const double tried = longer->objective();
-        if (tried < next) {
-          refiner = std::move(longer);
-          next = tried;
-          step = std::min(step * 1.5, 8.0);
-        } else {
-          step = std::max(step / 2, 1.05);
-        }
-      }
       passes = it;
       if (!(next <= current)) {  // rounding can make a converged pass a hair worse: keep the better state
         refiner = std::move(before);
         history.push_back(current);  // one entry per pass, as RefineResult::history promises
         break;
+      }
+      if (extrapolate) {  // `before` becomes the extrapolated state (it is not needed any more)
+        before->extrapolate_past(*refiner, step);
+        const double tried = before->objective();
+        if (tried < next) {
+          refiner = std::move(before);
+          next = tried;
+          step = std::min(step * 1.5, 8.0);
+        } else {
+          step = std::max(step / 2, 1.05);
+        }
       }
       history.push_back(next);
       report(std::string(name) + std::to_string(first + it), first + it);

@@ -19,6 +19,9 @@ namespace {
 /// Above this many points the row LPs check the points nearest to the moving facets first (RowConstraints::nearest).
 constexpr int kNearestFrom = 20000;
 
+/// Columns per block of simplex_rig's covariance of the affine coordinates.
+constexpr int kCovarianceBlock = 16384;
+
 /// Moves every facet of the simplex X out just far enough that all points are inside:
 /// X ← (X + δ e_lastᵀ) / (1 + Σδ) with δ_j = max(0, −min_i w_ij). Keeps 1ᵀX = e_lastᵀ.
 /// @param[in,out] x    (d+1) by (d+1) barycentric map
@@ -62,14 +65,20 @@ namespace detail {
 
 SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd& points,
                                        const SimplexOptions& options, const ProgressCallback& progress) {
-  validate_declared(options);
   const int d = static_cast<int>(points.rows()), n = static_cast<int>(points.cols());
-  if (d < 1) throw Error(ErrorCode::InvalidArgument, "min_volume_simplex needs points of dimension at least 1");
-  if (n < d + 1) throw Error(ErrorCode::InvalidInput, "fewer points than simplex corners");
-  const auto started = std::chrono::steady_clock::now();
   Eigen::MatrixXd hom(d + 1, n);
   hom.topRows(d) = points;
   hom.row(d).setOnes();
+  return min_volume_simplex_of(solver, hom, options, progress);
+}
+
+SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& hom, const SimplexOptions& options,
+                                    const ProgressCallback& progress) {
+  validate_declared(options);
+  const int d = static_cast<int>(hom.rows()) - 1, n = static_cast<int>(hom.cols());
+  if (d < 1) throw Error(ErrorCode::InvalidArgument, "min_volume_simplex needs points of dimension at least 1");
+  if (n < d + 1) throw Error(ErrorCode::InvalidInput, "fewer points than simplex corners");
+  const auto started = std::chrono::steady_clock::now();
 
   Eigen::MatrixXd x;
   if (options.subsample_points > 0 && n > 2 * options.subsample_points) {
@@ -79,7 +88,7 @@ SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd
     const int m = std::max(options.subsample_points, n / 10);
     Eigen::MatrixXd sub(d, m);
     const std::vector<int> picked = detail::stratified_sample(n, m);
-    for (int k = 0; k < m; ++k) sub.col(k) = points.col(picked[k]);
+    for (int k = 0; k < m; ++k) sub.col(k) = hom.col(picked[k]).head(d);
     SimplexOptions coarse = options;
     coarse.joint_steps = 0;
     auto relabel = [&](const Progress& event) {
@@ -186,7 +195,9 @@ SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd
   result.initial_volume_ratio = initial_det / std::abs(x.topLeftCorner(d, d).determinant());
   const Eigen::MatrixXd corners_h = x.inverse();  // columns are [corner; 1]
   result.corners = corners_h.topRows(d);
-  result.weights = (x * hom).transpose().cwiseMax(0.0);
+  result.weights.resize(n, d + 1);
+  result.weights.noalias() = hom.transpose() * x.transpose();  // (no N by d+1 temporary: 64 MB at 200 000 points)
+  result.weights = result.weights.cwiseMax(0.0);
   result.weights.array().colwise() /= result.weights.rowwise().sum().array();
   return result;
 }
@@ -203,10 +214,15 @@ Rig simplex_rig(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& coords, cons
     return rig;
   }
   // Affine coordinates → whitened coordinates of the dimensions the points really span (MVES is affine-invariant;
-  // this only helps the LPs' conditioning).
+  // this only helps the LPs' conditioning). The covariance by blocks of centred columns, and the points straight into
+  // their homogeneous form, so that no other N-column copy is made (each is 64 MB at 200 000 vertices, 40 handles).
   const Eigen::VectorXd mean = coords.rowwise().mean();
-  const Eigen::MatrixXd centred = coords.colwise() - mean;
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(centred * centred.transpose() / n);
+  Eigen::MatrixXd covariance = Eigen::MatrixXd::Zero(H, H);
+  for (int b = 0; b < n; b += kCovarianceBlock) {
+    const Eigen::MatrixXd centred = coords.middleCols(b, std::min(kCovarianceBlock, n - b)).colwise() - mean;
+    covariance.noalias() += centred * centred.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(covariance / n);
   const Eigen::VectorXd ev = eig.eigenvalues().reverse();
   int d = 0;
   while (d < H - 1 && ev(d) > 1e-20 * std::max(ev(0), 1e-300)) ++d;
@@ -217,19 +233,27 @@ Rig simplex_rig(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& coords, cons
     return rig;
   }
   const Eigen::MatrixXd basis = eig.eigenvectors().rowwise().reverse().leftCols(d);  // H by d
-  Eigen::MatrixXd points = basis.transpose() * centred;                              // d by N
+  Eigen::MatrixXd hom(d + 1, n);                                                     // [points; 1], points d by N
+  hom.topRows(d).noalias() = basis.transpose() * coords;
+  hom.topRows(d).colwise() -= basis.transpose() * mean;
   const Eigen::VectorXd scale =
-      (points.rowwise().maxCoeff() - points.rowwise().minCoeff()).cwiseMax(1e-300).cwiseInverse();
-  points = scale.asDiagonal() * points;
+      (hom.topRows(d).rowwise().maxCoeff() - hom.topRows(d).rowwise().minCoeff()).cwiseMax(1e-300).cwiseInverse();
+  hom.topRows(d) = scale.asDiagonal() * hom.topRows(d);
+  hom.row(d).setOnes();
 
-  SimplexResult simplex = min_volume_simplex(points, options, progress);
+  SimplexResult simplex = detail::min_volume_simplex_of(detail::RowLpSolver::dense, hom, options, progress);
+  hom = Eigen::MatrixXd();
   // Corners back to affine coordinates on the flat, then to 12P transforms.
   const Eigen::MatrixXd corner_coords =
       (basis * scale.cwiseInverse().asDiagonal() * simplex.corners).colwise() + mean;  // H by (d+1)
   rig.transforms.resize(flat.rows(), H);
   rig.transforms.leftCols(d + 1) = flat * corner_coords;
-  rig.weights = Eigen::MatrixXd::Zero(n, H);
-  rig.weights.leftCols(d + 1) = simplex.weights;
+  if (d + 1 == H) {
+    rig.weights = std::move(simplex.weights);
+  } else {
+    rig.weights = Eigen::MatrixXd::Zero(n, H);
+    rig.weights.leftCols(d + 1) = simplex.weights;
+  }
   for (int j = d + 1; j < H; ++j) rig.transforms.col(j) = rig.transforms.col(0);  // spare handles, weight 0
   return rig;
 }

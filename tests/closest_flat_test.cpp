@@ -166,6 +166,41 @@ TEST(ClosestFlat, CoarseVerticesDoNotAliasWithARegularNumbering) {
   EXPECT_TRUE(coarse_vertices(100000, 5, 2000, 20).empty());  // H − 1 > 3P: no equations to spare
 }
 
+TEST(ClosestFlat, TheInnermostLevelsTransformsAloneGiveTheSameFlat) {
+  // 3000 vertices, coarse levels of 300 and 100: Step 2 reads Step 1's transforms of the innermost level only, so
+  // given only those (and taking them over, so that it frees them) it must find the same flat as given all of them.
+  SyntheticOptions so;
+  so.rings = 100;
+  so.segments = 30;
+  so.handles = 3;
+  so.poses = 10;
+  so.noise = 1e-3;
+  const Animation a = make_synthetic_animation(so).animation;
+  ClosestFlatOptions o;
+  o.subsample_vertices = 100;
+  const std::vector<int> first = coarse_vertices(3000, 10, 100, 3), inner = innermost_coarse_vertices(3000, 10, 100, 3);
+  ASSERT_EQ(first.size(), 300u);
+  ASSERT_EQ(inner.size(), 100u);
+  const std::vector<int> second = coarse_vertices(300, 10, 100, 3);
+  ASSERT_EQ(second.size(), inner.size());
+  for (size_t k = 0; k < inner.size(); ++k) ASSERT_EQ(inner[k], first[second[k]]);
+  EXPECT_TRUE(innermost_coarse_vertices(150, 10, 100, 3).empty());  // no coarse level at all
+
+  const VertexTransformsResult all = estimate_vertex_transforms(a);
+  VertexTransformsResult few = estimate_vertex_transforms(a, {}, inner);
+  ASSERT_EQ(few.transforms.cols(), 100);
+  const ClosestFlatResult from_all = fit_closest_flat(a, all.transforms, all.errors, 3, o);
+  const ClosestFlatResult from_few = fit_closest_flat(a, std::move(few.transforms), few.errors, 3, o);
+  EXPECT_EQ(few.transforms.size(), 0);  // freed
+  EXPECT_GT(from_all.iterations, 0);
+  EXPECT_EQ(from_few.iterations, from_all.iterations);
+  EXPECT_NEAR(from_few.squared_error, from_all.squared_error, 1e-12 * from_all.squared_error);
+  // Transforms of any other count of vertices are refused.
+  const VertexTransformsResult other =
+      estimate_vertex_transforms(a, {}, std::vector<int>(first.begin(), first.begin() + 150));
+  EXPECT_THROW(fit_closest_flat(a, other.transforms, other.errors, 3, o), Error);
+}
+
 TEST(ClosestFlat, ProgressCallbackCanStopTheIteration) {
   const SyntheticAnimation s = noisy_tube(2e-3);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);

@@ -89,14 +89,25 @@ struct ClosestFlatResult {
 /// 20·H, or H > 3P: too few equations per vertex).
 std::vector<int> coarse_vertices(int num_vertices, int num_poses, int count, int handles);
 
+/// The vertices of the innermost coarse level (the one without a coarse level of its own), as indices into all N:
+/// the levels' coarse_vertices() composed; empty if there is no coarse level. Only this level's Step-1 transforms are
+/// read (its PCA starts), so Step 1 need run on no others.
+std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int count, int handles);
+
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
-///                                applies, M = N or the M vertices that coarse_vertices() names (then
-///                                Step 1 need not run on the others)
+///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
+///                                names, in that order (then Step 1 need not run on the others)
 /// @param[in] handles             H ≥ 1
 /// @param[in] progress            optional; receives one event per iteration (error = E_RMS)
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                                   const Eigen::VectorXd& vertex_errors, int handles,
+                                   const ClosestFlatOptions& options = {}, const ProgressCallback& progress = {});
+/// The same, taking Step 1's transforms over: they are freed as soon as the start is chosen, before the iterations
+/// on all vertices (at 200 000 vertices and 100 poses, the 192 MB of a 20 000-vertex level's transforms were part of
+/// the fit's peak memory).
+ClosestFlatResult fit_closest_flat(const Animation& animation, Eigen::MatrixXd&& vertex_transforms,
                                    const Eigen::VectorXd& vertex_errors, int handles,
                                    const ClosestFlatOptions& options = {}, const ProgressCallback& progress = {});
 

@@ -317,20 +317,20 @@ void Refiner::rest_positions() {
   });
 }
 
-void Refiner::extrapolate_from(const Refiner& before, double step) {
-  transforms_ = before.transforms_ + step * (transforms_ - before.transforms_);
+void Refiner::extrapolate_past(const Refiner& after, double step) {
+  transforms_ = transforms_ + step * (after.transforms_ - transforms_);
   if (options_.rigid) project_to_rotations();
   parallel_blocks(n_, kVertexBlock, [&](int b, int e) {
     Eigen::VectorXd x(H_);
     for (int i = b; i < e; ++i) {
       for (int j = 0; j < H_; ++j)
-        x(j) = coords_(j, i) > 0 ? std::max(0.0, before.coords_(j, i) + step * (coords_(j, i) - before.coords_(j, i)))
-                                 : 0.0;
+        x(j) =
+            after.coords_(j, i) > 0 ? std::max(0.0, coords_(j, i) + step * (after.coords_(j, i) - coords_(j, i))) : 0.0;
       const double total = x.sum();
-      if (total > 0 && std::isfinite(total)) coords_.col(i) = x / total;
+      coords_.col(i) = total > 0 && std::isfinite(total) ? (x / total).eval() : after.coords_.col(i).eval();
     }
   });
-  if (options_.solve_rest) vbar_ = before.vbar_ + step * (vbar_ - before.vbar_);
+  if (options_.solve_rest) vbar_ = vbar_ + step * (after.vbar_ - vbar_);
 }
 
 Rig Refiner::rig(bool with_rest) const {

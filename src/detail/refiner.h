@@ -67,10 +67,11 @@ class Refiner {
   /// otherwise clusters of the trajectories.
   void rigid_start(int rounds, bool from_weights);
 
-  /// Moves the state from `before` (an earlier state of the same problem) past the current one: x ← before +
-  /// step·(x − before), then back onto the constraints: rotations (rigid), and every vertex's weights ≥ 0 on its
-  /// current support, rescaled to sum to 1 (a vertex whose extrapolated weights vanish keeps its current ones).
-  void extrapolate_from(const Refiner& before, double step);
+  /// Moves this state (an earlier state of the same problem) past `after`: x ← x + step·(x_after − x), then back onto
+  /// the constraints: rotations (rigid), and every vertex's weights ≥ 0 on its support in `after`, rescaled to sum
+  /// to 1 (a vertex whose extrapolated weights vanish gets its weights in `after`). In place, so that trying an
+  /// extrapolation costs no third copy of the state (each is 8·H·N bytes of weights).
+  void extrapolate_past(const Refiner& after, double step);
 
   void set_max_influences(int k) { options_.max_influences = k; }
   /// Replaces the transforms (12P by H), for a caller that solves them itself (skeleton.cpp).

@@ -37,5 +37,8 @@ bool solve_row_lp(RowLpSolver solver, const RowConstraints& constraints, const E
 /// min_volume_simplex (simplex.h) with the row LPs' solver chosen.
 SimplexResult min_volume_simplex_using(RowLpSolver solver, const Eigen::MatrixXd& points,
                                        const SimplexOptions& options, const ProgressCallback& progress);
+/// The same for points given in homogeneous form: hom is (d+1) by N, [points; 1] (its last row all ones).
+SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& hom, const SimplexOptions& options,
+                                    const ProgressCallback& progress);
 
 }  // namespace hyperskin::detail
