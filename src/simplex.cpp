@@ -10,6 +10,7 @@
 #include <numeric>
 
 #include "detail/joint_polish.h"
+#include "detail/parallel.h"
 #include "detail/row_lp.h"
 #include "detail/sampling.h"
 
@@ -119,7 +120,12 @@ SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& h
       // Row j of X moves facet j; the last facet (row d = e − Σ other rows) moves with it.
       // Barycentric coordinates j and d of every point (only these two rows of X·hom are needed: O(N·d), not
       // O(N·d²), which mattered at 200 000 points).
-      const Eigen::VectorXd now = (x.row(j) * hom).transpose(), last = (x.row(d) * hom).transpose();
+      Eigen::Matrix<double, 2, Eigen::Dynamic> moving(2, d + 1), coordinates(2, n);  // rows j and d; their products
+      moving << x.row(j), x.row(d);
+      detail::parallel_blocks(n, kPointBlock, [&](int b, int e) {
+        coordinates.middleCols(b, e - b).noalias() = moving * hom.middleCols(b, e - b);
+      });
+      const Eigen::VectorXd now = coordinates.row(0).transpose(), last = coordinates.row(1).transpose();
       const Eigen::VectorXd upper = now + last;
       // With c = column j of B⁻¹ (B = X's leading d by d block), det B_new / det B = cᵀ y_new; the current row gives 1.
       const Eigen::MatrixXd b_inv = x.topLeftCorner(d, d).inverse();
@@ -128,22 +134,37 @@ SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& h
       // Working set: the points closest to facet j and to the last facet.
       const int take = std::min(n, options.working_set);
       std::vector<int> seed;
-      // And the points that the LP checks first: with many points, the tenth nearest to each of the two facets.
-      const int near = n > kNearestFrom ? n / 10 : 0;
-      std::vector<int> nearest;
+      // And the points that the LP checks first: with many points, the hundredth nearest to each of the two facets,
+      // then the tenth nearest (see RowConstraints::nearest).
+      std::vector<int> sizes;  // decreasing
+      if (n > kNearestFrom)
+        for (int size : {n / 10, n / 100})
+          if (size > take) sizes.push_back(size);
+      std::vector<std::vector<int>> nearest(sizes.size());
       for (const Eigen::VectorXd* w : {&now, &last}) {
         std::vector<int> idx(n);
         std::iota(idx.begin(), idx.end(), 0);
         auto closer = [&](int a, int b) { return (*w)(a) < (*w)(b); };
-        if (near > take) {
-          std::nth_element(idx.begin(), idx.begin() + near, idx.end(), closer);
-          nearest.insert(nearest.end(), idx.begin(), idx.begin() + near);
+        int end = n;
+        for (int size : sizes) {  // then idx[0, size) are the `size` nearest, for each size
+          std::nth_element(idx.begin(), idx.begin() + size, idx.begin() + end, closer);
+          end = size;
         }
-        std::partial_sort(idx.begin(), idx.begin() + take, near > take ? idx.begin() + near : idx.end(), closer);
+        for (size_t g = 0; g < sizes.size(); ++g) {  // the nearest group first
+          std::vector<int>& group = nearest[sizes.size() - 1 - g];
+          group.insert(group.end(), idx.begin() + (g + 1 < sizes.size() ? sizes[g + 1] : 0), idx.begin() + sizes[g]);
+        }
+        std::partial_sort(idx.begin(), idx.begin() + take, idx.begin() + end, closer);
         seed.insert(seed.end(), idx.begin(), idx.begin() + take);
       }
-      std::sort(nearest.begin(), nearest.end());
-      nearest.erase(std::unique(nearest.begin(), nearest.end()), nearest.end());
+      // Each group in increasing order (memory order), and a point in one group only (the first it is in).
+      std::vector<char> grouped(nearest.empty() ? 0 : n, 0);
+      for (std::vector<int>& group : nearest) {
+        std::sort(group.begin(), group.end());
+        group.erase(std::unique(group.begin(), group.end()), group.end());
+        group.erase(std::remove_if(group.begin(), group.end(), [&](int i) { return grouped[i]; }), group.end());
+        for (int i : group) grouped[i] = 1;
+      }
       const Eigen::VectorXd current = x.row(j).transpose();
       Eigen::VectorXd best = current;
       double best_ratio = 1.0;

@@ -108,11 +108,11 @@ TEST(RowLp, ChecksEveryPointOnceTheNearestOnesHold) {
     return std::min(now(a), upper(a) - now(a)) > std::min(now(b), upper(b) - now(b));
   });
   farthest.resize(100);
-  const std::vector<int> all;
+  const std::vector<std::vector<int>> all, screen = {farthest, {farthest.begin(), farthest.begin() + 10}};
   Eigen::VectorXd plain, screened;
   ASSERT_TRUE(detail::solve_row_lp(detail::RowLpSolver::dense, {hom, upper, all}, objective, x.row(0).transpose(), seed,
                                    plain));
-  ASSERT_TRUE(detail::solve_row_lp(detail::RowLpSolver::dense, {hom, upper, farthest}, objective,
+  ASSERT_TRUE(detail::solve_row_lp(detail::RowLpSolver::dense, {hom, upper, screen}, objective,
                                    x.row(0).transpose(), seed, screened));
   const Eigen::VectorXd values = hom.transpose() * screened;
   EXPECT_GE(values.minCoeff(), -1e-9);

@@ -5,6 +5,7 @@
 
 #include "clp_row_lp.h"
 #include "dense_lp.h"
+#include "parallel.h"
 
 namespace hyperskin::detail {
 namespace {
@@ -31,16 +32,22 @@ bool cutting_planes(const RowConstraints& constraints, const Eigen::VectorXd& ob
   for (int round = 0; round < 200; ++round) {
     if (!lp.solve()) return false;
     answer = lp.solution();
-    // The points nearest to the facets first; all of them once those hold (at 200 000 points a pass over all of them
-    // in every round cost 10 of Step 3's 15 s).
+    // The points nearest to the facets first, group by group; all of them once those hold (at 200 000 points a pass
+    // over all of them in every round cost 10 of Step 3's 15 s, and one over the nearest tenth 4.7 of 8.5 s).
     std::vector<std::pair<double, int>> violated;
     auto check = [&](int i, double value) {
       const double v = std::max(-value, value - upper(i));
       if (v > tolerance) violated.emplace_back(-v, i);
     };
-    for (int i : constraints.nearest) check(i, hom.col(i).dot(answer));
+    for (const std::vector<int>& group : constraints.nearest) {
+      for (int i : group) check(i, hom.col(i).dot(answer));
+      if (!violated.empty()) break;
+    }
     if (violated.empty()) {
-      const Eigen::VectorXd values = hom.transpose() * answer;
+      Eigen::VectorXd values(n);
+      parallel_blocks(n, kPointBlock, [&](int b, int e) {
+        values.segment(b, e - b).noalias() = hom.middleCols(b, e - b).transpose() * answer;
+      });
       for (int i = 0; i < n; ++i) check(i, values(i));
     }
     const bool at_box = ((answer - current).cwiseAbs().array() >= radius * (1 - 1e-9)).any();

@@ -16,13 +16,18 @@ namespace hyperskin::detail {
 /// alone (for the tests, which check that both reach the same simplices).
 enum class RowLpSolver { dense, clp };
 
+/// Points per parallel block where the simplex's code goes over all N points (at 200 000 points, each such pass
+/// reads 66 MB: it is memory-bound, and two threads read faster than one).
+constexpr int kPointBlock = 16384;
+
 /// The points' constraints as the cutting planes see them.
 struct RowConstraints {
   const Eigen::MatrixXd& hom;    ///< (d+1) by N homogeneous points ũ_i = [u_i; 1]
   const Eigen::VectorXd& upper;  ///< N upper bounds s_i (the two barycentric coordinates that the row moves, summed)
-  /// The points checked in every round (those nearest to the two facets that move, which are the ones an answer
-  /// violates first); all N only once none of these is violated. Empty: all N every round.
-  const std::vector<int>& nearest;
+  /// Groups of points checked in turn in every round, each only once none in the groups before it is violated, and
+  /// all N last (nested sets of the points nearest to the two facets that move: the ones an answer violates first).
+  /// Empty: all N every round.
+  const std::vector<std::vector<int>>& nearest;
 };
 
 /// Solves one row LP (see the file comment): 0 ≤ ũ_iᵀy ≤ s_i for every point.
