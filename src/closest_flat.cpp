@@ -241,9 +241,12 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   result.stopped_early = stop;
   result.iterations = iteration;
 
-  // Every vertex projected onto the best flat.
+  // Every vertex projected onto the best flat: the current state already is that when it is the best and
+  // unweighted (a local step on all vertices saved: 1 s at 200 000 vertices, 100 poses, 40 handles).
+  const bool current_is_best = !current.weighted && current.error == best_error && current.flat == best_flat;
+  State final_state = current_is_best ? std::move(current) : State();
   current = State();
-  State final_state = solver.evaluate(best_flat, false);
+  if (!current_is_best) final_state = solver.evaluate(best_flat, false);
   result.flat = std::move(final_state.flat);
   result.coords = std::move(final_state.coords);
   result.squared_error = final_state.error;

@@ -1,5 +1,6 @@
 // The refinement's driver (refine.h): the rigid start, then passes of exact block steps on the detail::Refiner
 // (detail/refiner), each also tried extrapolated; with a limit K, first the passes that place the handles.
+#include <hyperskin/metrics.h>
 #include <hyperskin/refine.h>
 
 #include <Eigen/Dense>
@@ -92,8 +93,15 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   auto refiner = std::make_unique<Refiner>(animation, start, limited ? unlimited : options);
   RefineResult result;
   bool stop = false;
-  auto report = [&](const std::string& message, int iteration) {
-    if (progress && !progress(Progress{"refine", message, iteration, refiner->e_rms(), seconds()})) stop = true;
+  // A progress event's E_RMS comes from the objective already computed when that is the squared error alone (no
+  // smoothness term), so that an event costs no pass over the animation (one is 0.6 s at 200 000 vertices, 100
+  // poses and 40 handles, and a one-pass refinement sent two events).
+  const double diagonal = bounding_box_diagonal(animation.rest);
+  auto report = [&](const std::string& message, int iteration, double objective) {
+    if (!progress) return;
+    const double error =
+        options.smoothness > 0 ? refiner->e_rms() : e_rms_from_squared_error(objective, n, P, diagonal);
+    if (!progress(Progress{"refine", message, iteration, error, seconds()})) stop = true;
   };
 
   // The start: with rigid, the given rig made rigid.
@@ -112,9 +120,12 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     spread->weights();
     refiner->rigid_start(options.cluster_rounds, true);
     refiner->weights();
-    if (spread->objective() < refiner->objective()) refiner = std::move(spread);
-    if (polar->objective() < refiner->objective()) refiner = std::move(polar);
+    const double spread_objective = spread->objective(), polar_objective = polar->objective();
+    double best = refiner->objective();
+    if (spread_objective < best) refiner = std::move(spread), best = spread_objective;
+    if (polar_objective < best) refiner = std::move(polar);
   }
+  double objective = refiner->objective();  // the current state's, kept up to date below
 
   // Passes until convergence, `budget` of them at most, each one also tried extrapolated: the state moved on along
   // the pass's own change, x + step·(x_pass − x), kept when its objective is lower than the pass's (as in Step 2;
@@ -122,7 +133,7 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // run.
   double step = 1.2;
   auto run_passes = [&](int budget, std::vector<double>& history, bool extrapolate, const char* name, int first) {
-    double current = refiner->objective();
+    double current = objective;
     history.push_back(current);
     int passes = 0;
     for (int it = 1; it <= budget && !stop; ++it) {
@@ -152,14 +163,15 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
         }
       }
       history.push_back(next);
-      report(std::string(name) + std::to_string(first + it), first + it);
+      report(std::string(name) + std::to_string(first + it), first + it, next);
       const bool converged = current - next <= options.relative_tolerance * next;
       current = next;
       if (converged) break;
     }
+    objective = current;
     return passes;
   };
-  report("start", 0);
+  report("start", 0, objective);
   int passes = 0;
   if (limited) {
     passes = run_passes(options.max_iterations / 2, result.placement_history, false, "placing the handles: pass ", 0);
@@ -173,8 +185,10 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     refiner->set_max_influences(K);
     refiner->rigid_start(0, true);
     refiner->weights();
-    if (kept->objective() <= refiner->objective()) refiner = std::move(kept);
-    report("at most " + std::to_string(K) + " influences", passes);
+    const double kept_objective = kept->objective();
+    objective = refiner->objective();
+    if (kept_objective <= objective) refiner = std::move(kept), objective = kept_objective;
+    report("at most " + std::to_string(K) + " influences", passes, objective);
   }
   passes += run_passes(options.max_iterations - passes, result.history, true, "pass ", passes);
   result.iterations = passes;
