@@ -97,14 +97,15 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // smoothness term), so that an event costs no pass over the animation (one is 0.6 s at 200 000 vertices, 100
   // poses and 40 handles, and a one-pass refinement sent two events).
   const double diagonal = bounding_box_diagonal(animation.rest);
-  auto report = [&](const std::string& message, int iteration, double objective) {
+  auto report = [&](const std::string& message, int iteration, double state_objective) {
     if (!progress) return;
     const double error =
-        options.smoothness > 0 ? refiner->e_rms() : e_rms_from_squared_error(objective, n, P, diagonal);
+        options.smoothness > 0 ? refiner->e_rms() : e_rms_from_squared_error(state_objective, n, P, diagonal);
     if (!progress(Progress{"refine", message, iteration, error, seconds()})) stop = true;
   };
 
   // The start: with rigid, the given rig made rigid.
+  double objective = 0;  // the current state's, kept up to date from here on
   if (options.rigid) {
     // Three starts, keep the best: rigid motions of clusters (good when Step 3's corners are far from rigid, as on
     // real data) seeded by the largest weights or spread over the trajectories, and rigid points of Step 3's flat
@@ -121,11 +122,12 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     refiner->rigid_start(options.cluster_rounds, true);
     refiner->weights();
     const double spread_objective = spread->objective(), polar_objective = polar->objective();
-    double best = refiner->objective();
-    if (spread_objective < best) refiner = std::move(spread), best = spread_objective;
-    if (polar_objective < best) refiner = std::move(polar);
+    objective = refiner->objective();
+    if (spread_objective < objective) refiner = std::move(spread), objective = spread_objective;
+    if (polar_objective < objective) refiner = std::move(polar), objective = polar_objective;
+  } else {
+    objective = refiner->objective();
   }
-  double objective = refiner->objective();  // the current state's, kept up to date below
 
   // Passes until convergence, `budget` of them at most, each one also tried extrapolated: the state moved on along
   // the pass's own change, x + step·(x_pass − x), kept when its objective is lower than the pass's (as in Step 2;
