@@ -28,6 +28,8 @@
 #include <string>
 #include <vector>
 
+#include "huge_pages.h"
+
 namespace {
 
 struct Workload {
@@ -95,6 +97,7 @@ void compress_table(const std::string& data, const std::string& only, int repeat
 }  // namespace
 
 int main(int argc, char** argv) {
+  hyperskin::app::use_huge_pages(argv);  // as the CLI does (huge_pages.h)
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
   int repeat = 1, threads = 0;
   std::string only;

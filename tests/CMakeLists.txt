@@ -25,6 +25,10 @@ find_program(HYPERSKIN_BLENDER blender)
 if(NOT HYPERSKIN_BLENDER)
   set(HYPERSKIN_BLENDER "")
 endif()
+# The CLI's own helpers that its tests call directly.
+target_sources(cli_test PRIVATE ${PROJECT_SOURCE_DIR}/app/huge_pages.cpp)
+target_include_directories(cli_test PRIVATE ${PROJECT_SOURCE_DIR}/app)
+
 foreach(t scene_test cli_test)
   target_compile_definitions(${t} PRIVATE HYPERSKIN_BLENDER="${HYPERSKIN_BLENDER}"
     HYPERSKIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

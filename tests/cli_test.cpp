@@ -21,6 +21,7 @@
 #include <thread>
 
 #include "cli_util.h"
+#include "huge_pages.h"
 
 namespace fs = std::filesystem;
 
@@ -55,6 +56,19 @@ class Cli : public ::testing::Test {
 };
 
 }  // namespace
+
+// The CLI starts itself again with glibc's huge-page tunable (huge_pages.h; every test here runs that restart): the
+// setting is added to the user's other tunables, and a setting of it that is already there is kept as it is.
+TEST(HugePages, TheTunableIsAddedUnlessItIsSetAlready) {
+  using hyperskin::app::tunables_with_huge_pages;
+  EXPECT_EQ(tunables_with_huge_pages(nullptr), "glibc.malloc.hugetlb=1");
+  EXPECT_EQ(tunables_with_huge_pages(""), "glibc.malloc.hugetlb=1");
+  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.arena_max=2"), "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1");
+  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.hugetlb=0"), std::nullopt);
+  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"), std::nullopt);
+  // Names that only contain it are other tunables.
+  EXPECT_EQ(tunables_with_huge_pages("x.glibc.malloc.hugetlb=0"), "x.glibc.malloc.hugetlb=0:glibc.malloc.hugetlb=1");
+}
 
 TEST_F(Cli, FitWritesTheRigAndEvalMeasuresIt) {
   const fs::path out = dir_ / "rig";
