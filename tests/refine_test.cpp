@@ -82,6 +82,24 @@ TEST(Refine, NearestRotationIsAProperRotation) {
   EXPECT_LT((nearest_rotation(q) - q).norm(), 1e-12);
 }
 
+// The weight step takes each vertex's minimiser over the affine hull wherever it has no negative weight (computed 16
+// vertices at a time) and the active-set solver elsewhere: either way the simplex QP's optimum, whatever the start.
+TEST(Refine, TheWeightStepFindsTheSameOptimumFromDenseAndFromSparseStarts) {
+  const SyntheticAnimation s = tube(4, 0.1, 2e-3, 5);
+  const Animation& a = s.animation;
+  const int n = a.num_vertices(), H = 4;
+  Eigen::MatrixXd dense = Eigen::MatrixXd::Constant(n, H, 1.0 / H), sparse = Eigen::MatrixXd::Zero(n, H);
+  for (int i = 0; i < n; ++i) sparse(i, i % H) = 1.0;
+  solve_weights(a.rest, a.poses, s.truth.transforms, 0, dense);
+  solve_weights(a.rest, a.poses, s.truth.transforms, 0, sparse);
+  expect_valid_weights(dense);
+  EXPECT_LT((dense - sparse).cwiseAbs().maxCoeff(), 1e-7);
+  // Both kinds of vertex are there: with every weight positive, and with some at zero.
+  const Eigen::Index all_positive = ((dense.array() > 0).rowwise().count() == H).count();
+  EXPECT_GT(all_positive, n / 10);
+  EXPECT_LT(all_positive, n - n / 10);
+}
+
 TEST(Refine, DensePassesNeverRaiseTheErrorAndStartFromStepThree) {
   const SyntheticAnimation s = tube(5, 0.1, 2e-3);
   const Rig start = unrefined_rig(s.animation, 5);

@@ -56,20 +56,11 @@ void FlatSolver::local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::M
     const int count = e - b, rows = (count + kLanes - 1) / kLanes * kLanes;  // padded to whole groups of lanes
     systems.lane_inputs(vbar_, poses_, b, e, rows, products, l);
     // One group of kLanes vertices at a time, each group's systems contiguous (see lane_cholesky.h).
-    Eigen::Matrix<double, kLanes, Eigen::Dynamic> q(kLanes, H * H), u(kLanes, H), v(kLanes, H), probe;
-    Eigen::Array<double, kLanes, 1> ridge;
+    Eigen::Matrix<double, kLanes, Eigen::Dynamic> q(kLanes, H * H), u(kLanes, H), probe;
+    VertexSystems::LaneValues ridge, lambda;
     for (int g = 0; g < rows; g += kLanes) {
-      systems.lane_matrices(products, g, q.data());
-      // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1: z = Q⁻¹(ℓ − λ1). A tiny ridge keeps a singular Q (3P < H, or a vertex that
-      // the flat cannot tell apart) solvable; it picks the minimum-norm-like answer there.
-      ridge.setZero();
-      for (int k = 0; k < H; ++k) ridge += q.col(k * H + k).array();
-      ridge = 1e-12 * ridge / H + 1e-300;
-      for (int k = 0; k < H; ++k) q.col(k * H + k).array() += ridge;
-      u = l.middleRows(g, kLanes);  // becomes Q⁻¹ℓ
-      v.setOnes();                  // becomes Q⁻¹1
-      lane_cholesky(H, kLanes, q.data(), ridge.data());
-      lane_solve2(H, kLanes, q.data(), u.data(), v.data());
+      // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1 (u becomes z, one row per vertex).
+      systems.lane_affine_minimisers(products, l, g, q.data(), u, lambda, ridge);
       const int n = std::min(kLanes, count - g);  // real (not padding) lanes
       if (weighted) {
         // ω_i = λ_min(Q_i) by power iteration on Q_i⁻¹ (a weight needs no more precision, and a full eigenvalue
@@ -83,8 +74,6 @@ void FlatSolver::local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::M
         }
         omega.segment(b + g, n) = (probe.rowwise().norm().array().inverse() - ridge).cwiseMax(0.0).head(n).matrix();
       }
-      const Eigen::Array<double, kLanes, 1> lambda = (u.rowwise().sum().array() - 1.0) / v.rowwise().sum().array();
-      u -= lambda.matrix().asDiagonal() * v;  // z, one row per vertex
       coords.middleCols(b + g, n) = u.topRows(n).transpose();
       // f = zᵀQz − 2ℓᵀz + |v'|², where (Q + εI) z = ℓ − λ1 and 1ᵀz = 1 give zᵀQz = ℓᵀz − λ − ε|z|².
       const Eigen::Array<double, kLanes, 1> f = -(l.middleRows(g, kLanes).array() * u.array()).rowwise().sum() -

@@ -259,10 +259,48 @@ void Refiner::weights() {
   // solve_vertex_weights); the limited weights are a poor one.
   if (limited && dense_.cols() != n_) dense_ = coords_;
   if (!limited) dense_.resize(0, 0);
+  // Without a limit or smoothness, a block whose vertices mostly have dense weights (every handle > 0, as Step 3's
+  // barycentric coordinates) goes sixteen vertices at a time (lane_cholesky.h), as Step 2's local step: each vertex's
+  // minimiser over the affine hull (Σw = 1). Where it has no negative weight it is the simplex QP's optimum (no bound
+  // is active, so the KKT conditions hold); only the other vertices go on to the active-set solver. Measured on the
+  // bench's 200000 × 100 × 40 tube, where every vertex had taken one 40 by 40 factorisation in the active set: the
+  // weight step 1.15 → 0.45 s. Sparse weights (a rigid refinement's) would mostly go on anyway: those blocks skip it.
+  const bool lanes_apply = !limited && smooth_ == 0;
+  std::vector<int> all(H_);
+  std::iota(all.begin(), all.end(), 0);
+  auto lane_block = [&](int b, int e) {
+    thread_local Eigen::MatrixXd products, l;  // kept from block to block
+    const int count = e - b, rows = (count + kLanes - 1) / kLanes * kLanes;
+    systems.lane_inputs(vbar_, poses_, b, e, rows, products, l);
+    VertexSystems::LaneRows q(kLanes, H_ * H_), z(kLanes, H_);
+    VertexSystems::LaneValues lambda, ridge;
+    Eigen::MatrixXd qi;
+    Eigen::VectorXd li, w, none;
+    for (int g = 0; g < rows; g += kLanes) {
+      systems.lane_affine_minimisers(products, l, g, q.data(), z, lambda, ridge);
+      for (int k = 0; k < std::min(kLanes, count - g); ++k) {
+        const int i = b + g + k;
+        if (z.row(k).minCoeff() >= 0 && z.row(k).allFinite()) {
+          coords_.col(i) = z.row(k).transpose();
+          continue;
+        }
+        systems.matrix(products, g + k, qi);
+        li = l.row(g + k).transpose();
+        w = coords_.col(i);
+        solve_vertex_weights(qi, li, 0, all, w, Eigen::Ref<Eigen::VectorXd>(none));
+        coords_.col(i) = w;
+      }
+    }
+  };
   for (const std::vector<int>& members : colours_) {
     const int count = static_cast<int>(members.size());
     const bool contiguous = count == n_;
     parallel_blocks(count, kVertexBlock, [&](int b, int e) {
+      if (lanes_apply && contiguous) {
+        int dense = 0;
+        for (int i = b; i < e; ++i) dense += (coords_.col(i).array() > 0).all();
+        if (2 * dense >= e - b) return lane_block(b, e);
+      }
       thread_local Eigen::MatrixXd q_all, l_all, vbar_g, poses_g;
       if (contiguous) {
         systems.compute(vbar_, poses_, b, e, q_all, l_all);
@@ -277,8 +315,6 @@ void Refiner::weights() {
       }
       Eigen::MatrixXd q(H_, H_);
       Eigen::VectorXd l(H_), w(H_), none;
-      std::vector<int> all(H_);
-      std::iota(all.begin(), all.end(), 0);
       for (int k = b; k < e; ++k) {
         const int i = members[k];
         q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(k - b).data(), H_, H_);

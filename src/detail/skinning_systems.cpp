@@ -86,6 +86,29 @@ void VertexSystems::lane_matrices(const Eigen::MatrixXd& products, int first, do
     }
 }
 
+void VertexSystems::lane_affine_minimisers(const Eigen::MatrixXd& products, const Eigen::MatrixXd& l_lanes, int first,
+                                           double* q, LaneRows& z, LaneValues& lambda, LaneValues& ridge) const {
+  const int H = h_;
+  lane_matrices(products, first, q);
+  Eigen::Map<LaneRows> matrices(q, kLanes, H * H);
+  ridge.setZero();
+  for (int k = 0; k < H; ++k) ridge += matrices.col(k * H + k).array();
+  ridge = 1e-12 * ridge / H + 1e-300;
+  for (int k = 0; k < H; ++k) matrices.col(k * H + k).array() += ridge;
+  thread_local LaneRows v;  // becomes Q⁻¹1 (kept from call to call)
+  z = l_lanes.middleRows(first, kLanes);  // becomes Q⁻¹ℓ
+  v.setOnes(kLanes, H);
+  lane_cholesky(H, kLanes, q, ridge.data());
+  lane_solve2(H, kLanes, q, z.data(), v.data());
+  lambda = (z.rowwise().sum().array() - 1.0) / v.rowwise().sum().array();
+  z -= lambda.matrix().asDiagonal() * v;
+}
+
+void VertexSystems::matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const {
+  q.resize(h_, h_);
+  Eigen::Map<Eigen::VectorXd>(q.data(), h_ * h_).noalias() = gram_ * products.row(row).transpose();
+}
+
 TransformSystem transform_system(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& coords, const Eigen::VectorXd& omega) {
   const int n = static_cast<int>(coords.cols()), H = static_cast<int>(coords.rows());
