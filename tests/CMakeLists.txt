@@ -38,6 +38,7 @@ target_link_libraries(scene_test PRIVATE TinyGLTF::TinyGLTF)
 # Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers.
 target_include_directories(closest_flat_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(simplex_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(refine_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 # report.json and the HTML report's data are parsed back.
 target_link_libraries(rig_io_test PRIVATE nlohmann_json::nlohmann_json)
 target_link_libraries(html_report_test PRIVATE nlohmann_json::nlohmann_json)

@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <numeric>
 
+#include "detail/refiner.h"
 #include "test_util.h"
 
 using namespace hyperskin;
@@ -98,6 +99,42 @@ TEST(Refine, TheWeightStepFindsTheSameOptimumFromDenseAndFromSparseStarts) {
   const Eigen::Index all_positive = ((dense.array() > 0).rowwise().count() == H).count();
   EXPECT_GT(all_positive, n / 10);
   EXPECT_LT(all_positive, n - n / 10);
+}
+
+// The rigid step's sums (detail::pair_sums), by products over all pairs for dense weights and pair by pair for
+// sparse ones, against their definition.
+TEST(Refine, PairSumsMatchTheirDefinitionForDenseAndSparseWeights) {
+  const int n = 300, H = 6, rows = 9;
+  Eigen::MatrixXd vbar = Eigen::MatrixXd::Random(4, n);
+  vbar.row(3).setOnes();
+  const Eigen::MatrixXd poses = Eigen::MatrixXd::Random(rows, n);
+  for (int support : {H, 2}) {  // every handle, or 2 per vertex (below H/4 on average: the pair-by-pair sums)
+    Eigen::MatrixXd coords = Eigen::MatrixXd::Zero(H, n);
+    for (int i = 0; i < n; ++i)
+      for (int s = 0; s < support; ++s)
+        coords((i + (support == H ? 1 : 3) * s) % H, i) = 0.1 + std::abs(std::sin(i * 7.0 + s));
+    const detail::PairSums sums = detail::pair_sums(vbar, poses, coords);
+    for (int j = 0; j < H; ++j) {
+      Eigen::MatrixXd target = Eigen::MatrixXd::Zero(rows, 4);
+      for (int i = 0; i < n; ++i) target += coords(j, i) * poses.col(i) * vbar.col(i).transpose();
+      EXPECT_LT((sums.targets[j] - target).cwiseAbs().maxCoeff(), 1e-10) << "support " << support;
+      int shared = 0;
+      for (int k = 0; k < H; ++k) {
+        Eigen::Matrix4d moment = Eigen::Matrix4d::Zero();
+        bool shares = false;
+        for (int i = 0; i < n; ++i) {
+          moment += coords(k, i) * coords(j, i) * vbar.col(i) * vbar.col(i).transpose();
+          shares = shares || (coords(k, i) > 0 && coords(j, i) > 0);
+        }
+        const auto at = std::find(sums.neighbours[j].begin(), sums.neighbours[j].end(), k);
+        ASSERT_EQ(at != sums.neighbours[j].end(), shares) << "handles " << j << ", " << k << ", support " << support;
+        if (!shares) continue;
+        ++shared;
+        EXPECT_LT((sums.moments[j][at - sums.neighbours[j].begin()] - moment).cwiseAbs().maxCoeff(), 1e-10);
+      }
+      EXPECT_EQ(shared, support == H ? H : 2);  // with 2 per vertex: handle j and j + 3 (mod 6)
+    }
+  }
 }
 
 TEST(Refine, DensePassesNeverRaiseTheErrorAndStartFromStepThree) {

@@ -5,6 +5,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 
@@ -189,6 +190,54 @@ PairSums pair_sums(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, co
   out.neighbours.resize(H);
   out.moments.resize(H);
   out.targets.resize(H);
+  if (4 * handle.size() > static_cast<size_t>(n) * H) {
+    // Dense weights (on average more than H/4 per vertex: the passes that place the handles before a limit K): the
+    // sums as two matrix products over blocks of vertices, with the 10 distinct products m_t = v̄_ia v̄_ib (a ≤ b) of
+    // each vertex: C_kj(a, b) = Σ_i W(i,k) · W(i,j) m_t(i) and B_j(:, a) = Σ_i v'_i · W(i,j) v̄_ia. The sums per
+    // vertex pair cost |support|² 4 by 4 updates each, which at 21 of 30 handles (horse-gallop's placement passes)
+    // took longer than these products of all pairs.
+    struct Sums {
+      Eigen::MatrixXd c, b;  // H by 10H: column t·H + j, row k; 3P by 4H: column a·H + j
+      Sums& operator+=(const Sums& o) {
+        c += o.c;
+        b += o.b;
+        return *this;
+      }
+    };
+    const Sums sums = parallel_block_sum<Sums>(
+        n, kVertexBlock, [&] { return Sums{Eigen::MatrixXd::Zero(H, 10 * H), Eigen::MatrixXd::Zero(rows, 4 * H)}; },
+        [&](int b, int e, Sums& sum) {
+          thread_local Eigen::MatrixXd wm, wv;  // kept from block to block
+          const int count = e - b;
+          wm.resize(count, 10 * H);
+          wv.resize(count, 4 * H);
+          const auto w = coords.middleCols(b, count).transpose();  // count by H
+          for (int a = 0, t = 0; a < 4; ++a) {
+            const auto va = vbar.row(a).segment(b, count).transpose().array();
+            wv.middleCols(a * H, H) = w.array().colwise() * va;
+            for (int c = a; c < 4; ++c, ++t)
+              wm.middleCols(t * H, H) = w.array().colwise() * (va * vbar.row(c).segment(b, count).transpose().array());
+          }
+          sum.c.noalias() += coords.middleCols(b, count) * wm;
+          sum.b.noalias() += poses.middleCols(b, count) * wv;
+        });
+    std::array<std::array<int, 4>, 4> pair{};  // pair[a][c] = t
+    for (int a = 0, t = 0; a < 4; ++a)
+      for (int c = a; c < 4; ++c, ++t) pair[a][c] = pair[c][a] = t;
+    for (int j = 0; j < H; ++j) {
+      out.targets[j].resize(rows, 4);
+      for (int a = 0; a < 4; ++a) out.targets[j].col(a) = sums.b.col(a * H + j);
+      for (int k = 0; k < H; ++k) {
+        if (!(sums.c(k, 9 * H + j) > 0)) continue;  // m_9 = 1: Σ_i W(i,k) W(i,j) > 0 iff they share a vertex
+        Eigen::Matrix4d m;
+        for (int a = 0; a < 4; ++a)
+          for (int c = 0; c < 4; ++c) m(a, c) = sums.c(k, pair[a][c] * H + j);
+        out.neighbours[j].push_back(k);
+        out.moments[j].push_back(m);
+      }
+    }
+    return out;
+  }
   parallel_blocks(H, 1, [&](int j, int) {
     std::vector<Eigen::Matrix4d> row(H, Eigen::Matrix4d::Zero());
     std::vector<char> shared(H, 0);
