@@ -107,7 +107,7 @@ int main(int argc, char** argv) {
   cli.add_option("--only", only, "Run only workloads whose name contains this");
   cli.add_flag("--synthetic", synthetic, "Also run the large synthetic workloads");
   cli.add_flag("--huge", huge,
-               "Also run the huge synthetic workload (200000 x 100 x 40; about half a minute and 1.2 GB on 2 threads)");
+               "Also run the huge synthetic workload (200000 x 100 x 40; about 15-20 s and 1.2 GB on 2 threads)");
   cli.add_flag("--scaling", scaling, "Also print how the total time grows with N, P and H");
   cli.add_flag("--compress", compress,
                "Also time compress (at budgets of the paper's Table 3) and decoding on the shared animations");
