@@ -205,7 +205,10 @@ PairSums pair_sums(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, co
       }
     };
     const Sums sums = parallel_block_sum<Sums>(
-        n, kVertexBlock, [&] { return Sums{Eigen::MatrixXd::Zero(H, 10 * H), Eigen::MatrixXd::Zero(rows, 4 * H)}; },
+        n, kVertexBlock,
+        [&] {
+          return Sums{Eigen::MatrixXd::Zero(H, 10 * H), Eigen::MatrixXd::Zero(rows, 4 * H)};
+        },
         [&](int b, int e, Sums& sum) {
           thread_local Eigen::MatrixXd wm, wv;  // kept from block to block
           const int count = e - b;
@@ -333,7 +336,7 @@ void Refiner::weights() {
           coords_.col(i) = z.row(k).transpose();
           continue;
         }
-        systems.matrix(products, g + k, qi);
+        systems.vertex_matrix(products, g + k, qi);
         li = l.row(g + k).transpose();
         w = coords_.col(i);
         solve_vertex_weights(qi, li, 0, all, w, Eigen::Ref<Eigen::VectorXd>(none));

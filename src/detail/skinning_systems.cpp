@@ -104,7 +104,7 @@ void VertexSystems::lane_affine_minimisers(const Eigen::MatrixXd& products, cons
   z -= lambda.matrix().asDiagonal() * v;
 }
 
-void VertexSystems::matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const {
+void VertexSystems::vertex_matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const {
   q.resize(h_, h_);
   Eigen::Map<Eigen::VectorXd>(q.data(), h_ * h_).noalias() = gram_ * products.row(row).transpose();
 }

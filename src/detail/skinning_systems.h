@@ -50,8 +50,9 @@ class VertexSystems {
   using LaneValues = Eigen::Array<double, kLanes, 1>;
   /// For the kLanes vertices of rows first..first+kLanes−1 of lane_inputs' outputs: each one's minimiser of
   /// zᵀQz − 2ℓᵀz subject to 1ᵀz = 1, z = Q⁻¹(ℓ − λ1), with a tiny ridge ε = 1e-12·trace(Q)/H on Q (it keeps a
-  /// singular Q solvable: 3P < H, or a vertex that the transforms cannot tell apart; there it picks the minimum-norm-like
-  /// answer). Step 2's local step, and the refinement's weights wherever this minimiser has no negative weight.
+  /// singular Q solvable: 3P < H, or a vertex that the transforms cannot tell apart; there it picks the
+  /// minimum-norm-like answer). Step 2's local step, and the refinement's weights wherever this minimiser has no
+  /// negative weight.
   /// @param[out] q       kLanes·H²: the factor L of every lane's Q + εI (lane_cholesky.h's layout), for more solves
   /// @param[out] z       kLanes by H: row l is lane l's minimiser
   /// @param[out] lambda  λ of every lane (Q z = ℓ − λ1 − εz)
@@ -60,7 +61,7 @@ class VertexSystems {
                               LaneRows& z, LaneValues& lambda, LaneValues& ridge) const;
 
   /// One vertex's Q (H by H) from its row of lane_inputs' products.
-  void matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const;
+  void vertex_matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const;
 
  private:
   int h_;
