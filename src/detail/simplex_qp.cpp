@@ -7,14 +7,10 @@
 
 namespace hyperskin::detail {
 
-namespace {
-
-/// wᵀQw − 2ℓᵀw over the indices `candidates` (increasing) where w is non-zero.
-double value_on(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w,
-                const std::vector<int>& candidates) {
+double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
   thread_local std::vector<int> support;  // kept from call to call (this runs several times per vertex and pass)
   support.clear();
-  for (int a : candidates)
+  for (int a = 0; a < w.size(); ++a)
     if (w(a) != 0) support.push_back(a);
   double value = 0;
   for (int a : support) {
@@ -23,15 +19,6 @@ double value_on(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen:
     value += w(a) * (row - 2 * l(a));
   }
   return value;
-}
-
-}  // namespace
-
-double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
-  thread_local std::vector<int> all;
-  all.resize(w.size());
-  std::iota(all.begin(), all.end(), 0);
-  return value_on(q, l, w, all);
 }
 
 namespace {
@@ -165,12 +152,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   thread_local std::vector<char> is_free;
   thread_local Eigen::MatrixXd qf, rhs;
   thread_local Eigen::VectorXd y, inverse;
-  // wᵀQw − 2ℓᵀw over the non-zero weights, all inside `allowed`: the terms of qp_value in its order (increasing
-  // index), without its pass over all H weights (most calls allow K of them).
-  thread_local std::vector<int> increasing;
-  increasing.assign(allowed.begin(), allowed.end());
-  if (!std::is_sorted(increasing.begin(), increasing.end())) std::sort(increasing.begin(), increasing.end());
-  auto value_of = [&] { return value_on(q, l, w, increasing); };
+  // wᵀQw − 2ℓᵀw over the non-zero weights (all inside `allowed`).
+  auto value_of = [&] { return qp_value(q, l, w); };
   start.resize(allowed.size());
   double scale = 1e-300;
   for (size_t k = 0; k < allowed.size(); ++k) {
