@@ -1,7 +1,6 @@
 #include "huge_pages.h"
 
 #include <cstdlib>
-#include <cstring>
 
 #if defined(__linux__) && defined(__GLIBC__)
 #include <unistd.h>
