@@ -4,8 +4,8 @@
 /// vertices and 100 poses: the poses, their normalised copy, Step 2's coordinates, Step 3's points) with a fresh
 /// mapping, and the kernel then maps it in 4 KB pages, one page fault each on first touch. With the glibc tunable
 /// glibc.malloc.hugetlb=1, malloc asks for 2 MB pages instead (madvise MADV_HUGEPAGE; Debian's kernel grants them in
-/// its default `madvise` mode): measured on the bench's 200 000 × 100 × 40 workload, 2 threads, fit 18.6 → 14.8 s,
-/// the same peak memory. A tunable is read only when a process starts, so the front end sets it and starts itself
+/// its default `madvise` mode): measured on the bench's 200 000 × 100 × 40 workload, 2 threads, median of 3 with the
+/// tunable off and on alternately, 20.4 → 17.4 s, peak memory within 0.3 %. A tunable is read only when a process starts, so the front end sets it and starts itself
 /// again, once.
 
 #include <optional>

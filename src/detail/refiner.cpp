@@ -332,8 +332,8 @@ void Refiner::weights() {
       systems.lane_affine_minimisers(products, l, g, q.data(), z, lambda, ridge);
       for (int k = 0; k < std::min(kLanes, count - g); ++k) {
         const int i = b + g + k;
-        // (Checked to sum to 1 as well: with a singular Q the solve can lose the constraint to rounding, as on two
-        // vertices whose poses all collapse to one point, found by fuzz_fit; the active set handles those.)
+        // (Checked to sum to 1 as well: with a singular Q the solve can lose the constraint to rounding, as in
+        // Refine.WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint under clang; the active set handles those.)
         if (z.row(k).allFinite() && z.row(k).minCoeff() >= 0 && std::abs(z.row(k).sum() - 1.0) <= 1e-9) {
           coords_.col(i) = z.row(k).transpose();
           continue;
