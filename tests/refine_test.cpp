@@ -205,6 +205,22 @@ TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
   EXPECT_LE(max_nonzeros(r.rig.weights), 2);
 }
 
+TEST(Refine, TheSpansRigidPointsAreFoundFromCornersThatBlendTheBones) {
+  // The corners are affine blends of rigid bones (as Step 3's are where no vertex moves with one bone alone): each
+  // corner's search must end at the bone it is nearest to, to rounding (50 rounds of alternating projections left
+  // errors of 0.008–0.087 here).
+  const SyntheticAnimation s = tube(5, 0.0, 0.0, 7);
+  const int H = 5;
+  const Eigen::MatrixXd blend = 0.6 * Eigen::MatrixXd::Identity(H, H) + Eigen::MatrixXd::Constant(H, H, 0.4 / H);
+  Rig corners = s.truth;
+  corners.transforms = s.truth.transforms * blend;  // columns of `blend` sum to 1: points of the bones' affine span
+  detail::Refiner refiner(s.animation, corners, RefineOptions{});
+  refiner.rotations_in_span(50);
+  const Rig found = refiner.rig(false);
+  for (int j = 0; j < H; ++j)
+    EXPECT_LT((found.transforms.col(j) - s.truth.transforms.col(j)).cwiseAbs().maxCoeff(), 1e-9) << "handle " << j;
+}
+
 TEST(Refine, SyntheticRigidSparseRigIsRecovered) {
   // An exact rigid LBS animation with sparse weights (no shear, no noise): fit --rigid --max-influences K
   // reproduces it.

@@ -107,18 +107,18 @@ void Refiner::project_to_rotations() {
 }
 
 void Refiner::rotations_in_span(int iterations) {
-  // The linear parts as columns, lin(9p + 3c + r, j) = L_pj(r, c), and the span's coordinates a (Σ a = 1): the point
-  // nearest to rotations R is the least-squares a of lin·a ≈ R, whose normal equations with the constraint (KKT) are
-  // [G 1; 1ᵀ 0] [a; μ] = [linᵀR; 1], G = linᵀlin (a tiny ridge for corners whose linear parts are dependent).
+  // The linear parts as columns, lin(9p + 3c + r, j) = L_pj(r, c); a point of the span has affine coordinates a
+  // (Σ a = 1) and linear parts L_p(a) = Σ_j a_j L_pj. Its distance to the rigid motions is f(a) = Σ_p |L_p(a) − R_p|²
+  // with R_p the nearest rotation, i.e. Σ_p |S_p − I|² with L_p = R_p S_p the polar decomposition. Gauss–Newton on
+  // that: with the R_p of the current a held, S_p ≈ sym(R_pᵀ L_p(a)), linear in a, so each step is the least squares
+  // of sym(R_pᵀ L_p(a)) = I (6 equations per pose) with 1ᵀa = 1, damped (Levenberg–Marquardt) towards the current a
+  // and kept only where f falls. It converges to the rigid point near the start in a few steps where alternating
+  // projections (the least squares of L_p(a) = R_p, then new R_p) crawl: on a 6-bone tube with dense weights, 50
+  // rounds of those left E_RMS 0.0068 at the start of the refinement and 1000 rounds 1.3e-5.
   Eigen::MatrixXd lin(9 * P_, H_);
   for (int j = 0; j < H_; ++j)
     for (int p = 0; p < P_; ++p) lin.block<9, 1>(9 * p, j) = transform_at(transforms_, p, j).leftCols<3>().reshaped();
-  Eigen::MatrixXd kkt = Eigen::MatrixXd::Zero(H_ + 1, H_ + 1);
-  kkt.topLeftCorner(H_, H_) = lin.transpose() * lin;
-  kkt.topLeftCorner(H_, H_).diagonal().array() += 1e-10 * kkt.topLeftCorner(H_, H_).trace() / H_ + 1e-300;
-  kkt.block(0, H_, H_, 1).setOnes();
-  kkt.block(H_, 0, 1, H_).setOnes();
-  const Eigen::PartialPivLU<Eigen::MatrixXd> kkt_lu(kkt);
+  const double scale = lin.squaredNorm() / H_ + 1e-300;  // for the damping
   auto rotations = [&](const Eigen::VectorXd& a) {  // the nearest rotations of the linear parts at a, stacked as lin
     const Eigen::VectorXd linear = lin * a;
     Eigen::VectorXd rot(9 * P_);
@@ -129,18 +129,51 @@ void Refiner::rotations_in_span(int iterations) {
   Eigen::MatrixXd result = transforms_;
   parallel_blocks(H_, 1, [&](int j, int) {
     if (j < static_cast<int>(locked_.size()) && locked_[j]) return;
-    Eigen::VectorXd a = Eigen::VectorXd::Unit(H_, j), rhs(H_ + 1);
-    for (int it = 0; it < iterations; ++it) {
-      rhs.head(H_) = lin.transpose() * rotations(a);
-      rhs(H_) = 1.0;
-      const Eigen::VectorXd next = kkt_lu.solve(rhs).head(H_);
-      const double change = (next - a).cwiseAbs().maxCoeff();
-      if (!next.allFinite()) break;
-      a = next;
-      if (change < 1e-12) break;
+    Eigen::VectorXd a = Eigen::VectorXd::Unit(H_, j), rot = rotations(a);
+    double f = (lin * a - rot).squaredNorm(), damping = 1e-6;
+    Eigen::MatrixXd design(6 * P_, H_), kkt(H_ + 1, H_ + 1);
+    Eigen::VectorXd target(6 * P_), rhs(H_ + 1);
+    for (int it = 0; it < iterations && f > 0; ++it) {
+      // sym(R_pᵀ L_pj) per handle, as 6 numbers (off-diagonals times √2, so that the sum of squares is |·|²).
+      for (int p = 0; p < P_; ++p) {
+        const Eigen::Matrix3d r = rot.segment<9>(9 * p).reshaped(3, 3);
+        for (int k = 0; k < H_; ++k) {
+          const Eigen::Matrix3d m = r.transpose() * lin.block<9, 1>(9 * p, k).reshaped(3, 3);
+          design.block<6, 1>(6 * p, k) << m(0, 0), m(1, 1), m(2, 2), std::sqrt(0.5) * (m(0, 1) + m(1, 0)),
+              std::sqrt(0.5) * (m(0, 2) + m(2, 0)), std::sqrt(0.5) * (m(1, 2) + m(2, 1));
+        }
+        target.segment<6>(6 * p) << 1, 1, 1, 0, 0, 0;
+      }
+      const Eigen::MatrixXd gram = design.transpose() * design;
+      const Eigen::VectorXd moment = design.transpose() * target;
+      bool improved = false;
+      for (int attempt = 0; attempt < 8 && !improved; ++attempt, damping *= 10) {
+        // min |design·a − target|² + μ|a − a_now|² subject to 1ᵀa = 1, by its KKT system.
+        const double mu = damping * scale;
+        kkt.setZero();
+        kkt.topLeftCorner(H_, H_) = gram;
+        kkt.topLeftCorner(H_, H_).diagonal().array() += mu;
+        kkt.block(0, H_, H_, 1).setOnes();
+        kkt.block(H_, 0, 1, H_).setOnes();
+        rhs.head(H_) = moment + mu * a;
+        rhs(H_) = 1.0;
+        const Eigen::VectorXd next = kkt.partialPivLu().solve(rhs).head(H_);
+        if (!next.allFinite()) continue;
+        const Eigen::VectorXd next_rot = rotations(next);
+        const double next_f = (lin * next - next_rot).squaredNorm();
+        if (next_f < f) {
+          improved = true;
+          const double change = (next - a).cwiseAbs().maxCoeff();
+          a = next, rot = next_rot;
+          const bool settled = change < 1e-12 || f - next_f <= 1e-15 * f;
+          f = next_f;
+          damping = std::max(damping / 100, 1e-12);
+          if (settled) it = iterations;
+        }
+      }
+      if (!improved) break;
     }
     result.col(j) = transforms_ * a;
-    const Eigen::VectorXd rot = rotations(a);
     for (int p = 0; p < P_; ++p) {
       Eigen::Matrix<double, 3, 4> t = transform_at(result, p, j);
       t.leftCols<3>() = rot.segment<9>(9 * p).reshaped(3, 3);
