@@ -53,8 +53,9 @@ class Iteration {
 /// What the start gives the main iteration.
 struct Start {
   State state;
-  double fraction = 0;         // the start fraction used
-  int coarse_iterations = 0;   // iterations run on the coarse level, if any
+  double fraction = 0;        // the start fraction used
+  int coarse_iterations = 0;  // iterations run on the coarse level, if any
+  std::string kind;           // ClosestFlatResult::start
 };
 
 }  // namespace
@@ -159,7 +160,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     };
     const ClosestFlatResult coarse =
         closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress);
-    Start start{{}, coarse.start_fraction, coarse.iterations};
+    Start start{{}, coarse.start_fraction, coarse.iterations, coarse.start};
     Eigen::MatrixXd flat = coarse.flat;
     if (!flat.allFinite()) {  // a safety net: start from the PCA of the coarse vertices' transforms instead
       const int known = static_cast<int>(sub_errors.size());
@@ -183,18 +184,19 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
     const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
     Start best;
-    auto try_start = [&](State s, double fraction, const std::string& name) {  // kept if best after the trials
+    // A start is kept if it is the best after the trial iterations.
+    auto try_start = [&](State s, double fraction, const char* kind, const std::string& name) {
       Iteration iterate(solver, options);
       for (int it = 0; it < trials; ++it) s = iterate(s);
       report(name, -1, s.error);
-      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0};
+      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind};
     };
     for (double fraction : fractions) {
       if (stop && best.state.flat.size() > 0) break;
       const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
-      try_start(solver.evaluate(detail::pca_start(vertex_transforms, order, count, handles), weighted), fraction,
-                "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) +
-                    "% of vertices");
+      try_start(
+          solver.evaluate(detail::pca_start(vertex_transforms, order, count, handles), weighted), fraction, "pca",
+          "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices");
     }
     // And the flat through rigid motions of clusters of the trajectories (k-means with rigid motions, as the rigid
     // refinement starts): PCA misses a bone whose motion differs from another's in a few poses only (a tube whose
@@ -207,13 +209,22 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       std::vector<int> label = detail::trajectory_clusters(vbar, animation.poses, handles);
       Eigen::MatrixXd motions = best.state.flat;  // for a handle that no cluster fits
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
-      try_start(solver.evaluate(motions, weighted), 0.0, "start from rigid clusters of the trajectories");
+      try_start(solver.evaluate(motions, weighted), 0.0, "rigid_clusters",
+                "start from rigid clusters of the trajectories");
+      const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, animation.poses, handles);
+      if (coords.size() > 0 && !stop) {
+        Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
+        FlatSolver::normalize(flat);
+        if (flat.allFinite())
+          try_start(solver.evaluate(flat, weighted), 0.0, "blend", "start from the trajectories' blend structure");
+      }
     }
     return best;
   };
   Start start = picked.empty() ? pca_start() : coarse_start();
   if (release) *release = Eigen::MatrixXd();  // (not read past the start)
   result.start_fraction = start.fraction;
+  result.start = std::move(start.kind);
   result.coarse_iterations = start.coarse_iterations;
 
   // The main iteration, until the objective stalls over a window of iterations. The flat kept is the one with the

@@ -93,6 +93,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   result.flat_iterations = step2.iterations;
   result.flat_coarse_iterations = step2.coarse_iterations;
   result.start_fraction = step2.start_fraction;
+  result.start = step2.start;
   auto e_rms = [&](double squared) { return e_rms_from_squared_error(squared, n, P, 1.0); };  // unit diagonal
   for (double h : step2.history) result.flat_history.push_back(e_rms(h));
   result.flat_e_rms = e_rms(step2.squared_error);

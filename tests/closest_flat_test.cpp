@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "detail/flat_start.h"        // the starts (src/detail)
 #include "detail/skinning_systems.h"  // the global step's normal equations (src/detail)
 
 using namespace hyperskin;
@@ -233,4 +234,36 @@ TEST(ClosestFlat, ProjectingOntoTheTrueFlatRecoversTheTrueWeights) {
   project_onto_flat(s.animation, s.truth.transforms, coords, errors);
   EXPECT_LT(errors.maxCoeff(), 1e-12 * s.animation.poses.squaredNorm() / s.animation.num_vertices());
   EXPECT_LT((coords.transpose() - s.truth.weights).cwiseAbs().maxCoeff(), 1e-6);
+}
+
+TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTellTheColumnsApart) {
+  // An exact rig (affine transforms too: the structure does not need rotations): the coordinates are an affine image
+  // of the true weights, z_i = M w_i, so the flat through them reproduces the animation.
+  SyntheticOptions so;
+  so.handles = 5;
+  so.poses = 9;  // 3P = 27 ≥ 4H = 20
+  so.affine = 0.2;
+  so.seed = 11;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  const int n = s.animation.num_vertices();
+  Eigen::MatrixXd vbar(4, n);
+  vbar.topRows(3) = s.animation.rest.transpose();
+  vbar.row(3).setOnes();
+  const Eigen::MatrixXd z = detail::blend_coordinates(vbar, s.animation.poses, so.handles);
+  ASSERT_EQ(z.rows(), so.handles);
+  ASSERT_EQ(z.cols(), n);
+  EXPECT_LT((z.colwise().sum().array() - 1.0).abs().maxCoeff(), 1e-9);
+  const Eigen::MatrixXd w = s.truth.weights.transpose();  // H by N
+  const Eigen::MatrixXd m = (w * w.transpose()).ldlt().solve(w * z.transpose()).transpose();
+  EXPECT_LT((z - m * w).norm(), 1e-7 * z.norm());
+  EXPECT_GT(std::abs(m.determinant()), 1e-9);  // not a degenerate image (all vertices on a lower-dimensional flat)
+  const Eigen::MatrixXd flat = detail::solve_transforms(vbar, s.animation.poses, z, Eigen::VectorXd());
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(s.animation, flat, coords, errors);
+  EXPECT_LT(errors.sum(), 1e-12 * s.animation.poses.squaredNorm());
+
+  // 4H > 3P: the poses cannot hold 4H independent columns; so too for a single handle.
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(3 * 6), so.handles).size(), 0);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 1).size(), 0);
 }

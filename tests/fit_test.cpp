@@ -435,13 +435,16 @@ TEST(ExactRig, RigidRefinementRecoversExactRigs) {
   EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 28, 48).animation, 6, true), 1e-3);
 }
 
-// Known to fail (issue 17, left open): 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices,
-// 30 poses). Step 2 converges very slowly there: E_RMS 0.50 by default, 0.15 after 2714 iterations with
-// --flat-tol 1e-6; the start trials and start fractions do not help (0.50–6.9). With 20 or 48 rings it is exact.
-// Over seeds 100–109 (after the start from rigid clusters): 2 of 10 above 1e-3 (worst 0.47), with --rigid 5 of 10
-// (worst 0.048).
-TEST(ExactRig, DISABLED_DenseWeightsOnAShortTube) {
-  EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 8, 10).animation, 6), 1e-3);
+// 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices, 30 poses): Step 2 crawls from the PCA
+// and cluster starts (seed 8: E_RMS 0.14–0.39 after 3000 iterations from each), and so did the rigid start's
+// alternating projections (1e-3 after 100 passes); the start from the trajectories' blend structure is exact.
+// Before it, 3 of these 11 seeds failed the dense fit (worst 0.50) and 6 the rigid one (worst 0.047).
+TEST(ExactRig, DenseWeightsOnAShortTube) {
+  for (unsigned seed : {8u, 100u, 101u, 102u, 103u, 104u, 105u, 106u, 107u, 108u, 109u}) {
+    const Animation a = rigid_tube(6, 30, seed, 10).animation;
+    EXPECT_LT(exact_fit_error(a, 6), 1e-3) << "seed " << seed;
+    EXPECT_LT(exact_fit_error(a, 6, true), 1e-3) << "seed " << seed << ", rigid";
+  }
 }
 
 

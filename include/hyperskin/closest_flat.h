@@ -73,12 +73,15 @@ static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
               "every field of ClosestFlatOptions needs a declaration");
 
 struct ClosestFlatResult {
-  Eigen::MatrixXd flat;         ///< 12P by H: W, the H points whose affine hull is the flat
-  Eigen::MatrixXd coords;       ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
-  double squared_error = 0;     ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
-  int iterations = 0;           ///< local/global iterations run on all vertices (after the start)
-  int coarse_iterations = 0;    ///< iterations run on the coarse subset first (see subsample_vertices)
-  double start_fraction = 0;    ///< the start fraction used (0: the start from rigid clusters won)
+  Eigen::MatrixXd flat;       ///< 12P by H: W, the H points whose affine hull is the flat
+  Eigen::MatrixXd coords;     ///< H by N: z_i, every vertex's affine coordinates on the flat (columns sum to 1)
+  double squared_error = 0;   ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
+  int iterations = 0;         ///< local/global iterations run on all vertices (after the start)
+  int coarse_iterations = 0;  ///< iterations run on the coarse subset first (see subsample_vertices)
+  double start_fraction = 0;  ///< the start fraction used (0 unless a PCA start won)
+  /// The start that won: "pca" (of Step 1's transforms), "rigid_clusters" (rigid motions of clusters of the
+  /// trajectories) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
+  std::string start;
   std::vector<double> history;  ///< unweighted squared error after each iteration
   bool stopped_early = false;   ///< the progress callback asked to stop
 };

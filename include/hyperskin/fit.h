@@ -90,7 +90,8 @@ struct FitResult {
   double seconds_vertex_transforms = 0, seconds_closest_flat = 0, seconds_simplex = 0, seconds_refine = 0;
   int flat_iterations = 0;           ///< Step 2 iterations run on all vertices
   int flat_coarse_iterations = 0;    ///< Step 2 iterations run first on the coarse subset
-  double start_fraction = 0;         ///< Step 2's start: the fraction of best-fitted vertices used (0: rigid clusters)
+  double start_fraction = 0;         ///< Step 2's start: the fraction of best-fitted vertices used (0: not PCA)
+  std::string start;                 ///< Step 2's start that won (ClosestFlatResult::start)
   int simplex_sweeps = 0;            ///< Step 3 sweeps run
   double flat_e_rms = 0;             ///< E_RMS of the projection onto the flat (Step 3 keeps it)
   std::vector<double> flat_history;  ///< E_RMS after each Step 2 iteration

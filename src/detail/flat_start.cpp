@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "parallel.h"
@@ -53,6 +54,60 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
     for (int j = 0; j < dirs.cols(); ++j) flat.col(j + 1) += dirs.col(j);
   }
   return flat;
+}
+
+/// Most handles for blend_coordinates.
+constexpr int kMaxBlendHandles = 64;
+
+Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles) {
+  const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
+  // (The eigensolve below is of a 16H by 16H matrix: 0.08 s at H = 40, 1.3 s at H = 100; beyond kMaxBlendHandles
+  // it would cost more than the trial is worth.)
+  if (H < 2 || H > kMaxBlendHandles || r > rows || n < r) return {};
+  // U: the trajectories' top r left singular vectors; c_i = Uᵀ v'_i. From the eigenvectors of their rows' Gram matrix
+  // up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond, which loses the smallest of the 4H
+  // directions sooner (on 216 exact tubes of 20 poses, 7 fits above E_RMS 1e-3 against 3).
+  Eigen::MatrixXd span;
+  if (rows <= 1024)
+    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(poses * poses.transpose()).eigenvectors().rightCols(r);
+  else
+    span = principal_directions(poses, r);
+  const Eigen::MatrixXd c = span.transpose() * poses;  // r by N
+  // The normal matrix of X c_i ∥ v̄_i over vec(X) (X 4 by r, column-major): Σ_i c_i c_iᵀ ⊗ (I − v̂_i v̂_iᵀ)
+  // = (C Cᵀ) ⊗ I − K Kᵀ, with K's column i = c_i ⊗ v̂_i (built a block of vertices at a time).
+  const Eigen::MatrixXd cc = c * c.transpose();
+  Eigen::MatrixXd normal = Eigen::MatrixXd::Zero(4 * r, 4 * r);
+  for (int q = 0; q < r; ++q)
+    for (int p = 0; p < r; ++p) normal.block<4, 4>(4 * p, 4 * q).diagonal().setConstant(cc(p, q));
+  const Eigen::RowVectorXd lengths = vbar.colwise().norm();
+  constexpr int kBlock = 512;
+  Eigen::MatrixXd k(4 * r, kBlock);
+  for (int b = 0; b < n; b += kBlock) {
+    const int m = std::min(kBlock, n - b);
+    for (int i = 0; i < m; ++i) {
+      const Eigen::Vector4d v = vbar.col(b + i) / lengths(b + i);
+      for (int q = 0; q < r; ++q) k.col(i).segment<4>(4 * q) = c(q, b + i) * v;
+    }
+    normal.selfadjointView<Eigen::Lower>().rankUpdate(k.leftCols(m), -1.0);
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> blocks(normal.selfadjointView<Eigen::Lower>());
+  // u_iq = v̂_iᵀ X_q c_i / |v̄_i|, X_q from the q-th smallest eigenvector.
+  Eigen::MatrixXd u(H, n);
+  for (int q = 0; q < H; ++q) {
+    const Eigen::Map<const Eigen::MatrixXd> x(blocks.eigenvectors().col(q).data(), 4, r);
+    const Eigen::MatrixXd y = x * c;  // 4 by N
+    u.row(q) = (vbar.array() * y.array()).colwise().sum() / lengths.array().square();
+  }
+  // ℓ with ℓᵀu_i ≈ 1; then coordinates (1 − Σ η, η) from (ℓᵀu_i, η_i) = [ℓ / |ℓ|², ℓ⊥]ᵀ u_i (an invertible map).
+  const Eigen::VectorXd ell = (u * u.transpose()).ldlt().solve(u * Eigen::VectorXd::Ones(n));
+  if (!ell.allFinite() || ell.norm() == 0) return {};
+  const Eigen::HouseholderQR<Eigen::MatrixXd> qr(ell);
+  const Eigen::MatrixXd basis = qr.householderQ();  // H by H orthogonal, first column ∥ ℓ
+  Eigen::MatrixXd coords(H, n);
+  coords.bottomRows(H - 1) = basis.rightCols(H - 1).transpose() * u;
+  coords.row(0) = Eigen::RowVectorXd::Ones(n) - coords.bottomRows(H - 1).colwise().sum();
+  if (!coords.allFinite()) return {};
+  return coords;
 }
 
 }  // namespace hyperskin::detail

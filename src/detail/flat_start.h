@@ -1,7 +1,8 @@
 #pragma once
 /// @file flat_start.h
-/// Step 2's start: the flat through the mean of the best-fitted vertices' Step-1 transforms, spanned by their
-/// principal directions (PCA, as the authors start).
+/// Step 2's starts: the flat through the mean of the best-fitted vertices' Step-1 transforms, spanned by their
+/// principal directions (PCA, as the authors start); and the coordinates that the trajectories' blend structure gives
+/// (exact for an animation that is exactly linear blend skinning, without Step 1).
 
 #include <Eigen/Core>
 #include <vector>
@@ -17,5 +18,20 @@ Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank);
 /// @param[in] transforms  12P by M, Step 1's transforms
 /// @param[in] order       vertex indices into transforms' columns, best fitted first
 Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<int>& order, int count, int handles);
+
+/// Every vertex's affine coordinates on the flat of the linear blend skinning that the trajectories hold, up to an
+/// affine map of the coordinates. An exact rig's trajectories are v'_i = G (w_i ⊗ v̄_i), G (3P by 4H) holding every
+/// handle's four transform columns. So they span 4H dimensions (U, their top 4H left singular vectors; c_i = Uᵀv'_i
+/// = A (w_i ⊗ v̄_i) with A = UᵀG), and every 4 by 4H row block X of A⁻¹ maps c_i to a multiple of v̄_i. That is
+/// linear in X: the H eigenvectors of smallest eigenvalue of Σ_i c_i c_iᵀ ⊗ (I − v̂_i v̂_iᵀ) (v̂_i = v̄_i / |v̄_i|)
+/// span the true blocks, and u_iq = v̂_iᵀ X_q c_i / |v̄_i| are the weights up to a linear map, which one linear
+/// functional (ℓᵀu_i = 1, least squares) turns into affine coordinates. For an animation that is not exactly skinning
+/// it is a least-squares guess, one start among the others.
+/// @param[in] vbar   4 by N homogeneous rest positions (N ≥ 4H)
+/// @param[in] poses  3P by N deformed positions
+/// @return H by N coordinates (columns sum to 1), or an empty matrix where the trajectories cannot tell the 4H
+///         columns apart (4H > 3P, or N < 4H), for H < 2 or H > 64 (its eigensolve grows as H³), or where the solve
+///         is not finite
+Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles);
 
 }  // namespace hyperskin::detail

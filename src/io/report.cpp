@@ -95,6 +95,7 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
        {{"iterations", result.flat_iterations},
         {"coarse_iterations", result.flat_coarse_iterations},
         {"start_fraction_used", result.start_fraction},
+        {"start_used", result.start},
         {"e_rms", result.flat_e_rms},
         {"e_rms_history", result.flat_history}}},
       {"simplex", {{"sweeps", result.simplex_sweeps}}},
