@@ -211,6 +211,9 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
       try_start(solver.evaluate(motions, weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
+      // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
+      // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
+      // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube).
       const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, animation.poses, handles);
       if (coords.size() > 0 && !stop) {
         Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());

@@ -191,6 +191,8 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
   EXPECT_EQ(report["metrics"]["e_rms"], r.metrics.e_rms);
   EXPECT_EQ(report["inputs"]["vertices"], a.num_vertices());
   EXPECT_EQ(report["closest_flat"]["iterations"], r.flat_iterations);
+  EXPECT_EQ(report["closest_flat"]["start_used"], r.start);
+  EXPECT_TRUE(r.start == "pca" || r.start == "rigid_clusters" || r.start == "blend") << r.start;
   EXPECT_EQ(report["command_line"], "hyperskin fit ...");
   EXPECT_EQ(nlohmann::json::parse(io::metrics_json(r.metrics, r.rig, a.num_vertices(), 5))["kg_error"],
             r.metrics.kg_error);

@@ -98,7 +98,8 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
     const Eigen::MatrixXd y = x * c;  // 4 by N
     u.row(q) = (vbar.array() * y.array()).colwise().sum() / lengths.array().square();
   }
-  // ℓ with ℓᵀu_i ≈ 1; then coordinates (1 − Σ η, η) from (ℓᵀu_i, η_i) = [ℓ / |ℓ|², ℓ⊥]ᵀ u_i (an invertible map).
+  // ℓ with ℓᵀu_i ≈ 1 (the weights sum to 1); then η_i = ℓ⊥ᵀu_i, u_i's coordinates within that hyperplane (an
+  // invertible map there), and z_i = (1 − Σ η_i, η_i).
   const Eigen::VectorXd ell = (u * u.transpose()).ldlt().solve(u * Eigen::VectorXd::Ones(n));
   if (!ell.allFinite() || ell.norm() == 0) return {};
   const Eigen::HouseholderQR<Eigen::MatrixXd> qr(ell);
