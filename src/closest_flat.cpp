@@ -168,6 +168,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       std::iota(order.begin(), order.end(), 0);
       std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return sub_errors(a) < sub_errors(b); });
       flat = detail::pca_start(sub_transforms, order, std::max(known / 2, std::min(known, handles)), handles);
+      start.kind = "pca";
     }
     gathered = Eigen::MatrixXd();
     if (release) *release = Eigen::MatrixXd();  // before the first local step on all vertices
@@ -214,7 +215,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
       // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube).
-      const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, animation.poses, handles);
+      const Eigen::MatrixXd coords =
+          stop ? Eigen::MatrixXd() : detail::blend_coordinates(vbar, animation.poses, handles);
       if (coords.size() > 0 && !stop) {
         Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
         FlatSolver::normalize(flat);

@@ -15,7 +15,7 @@ namespace hyperskin {
 
 using detail::Refiner;
 
-/// Most rounds of alternating projections for the rigid points of the flat (Refiner::rotations_in_span).
+/// Most Gauss–Newton steps for the rigid points of the flat (Refiner::rotations_in_span).
 constexpr int kSpanRounds = 50;
 
 void validate(const RefineOptions& options) {

@@ -263,7 +263,26 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
   project_onto_flat(s.animation, flat, coords, errors);
   EXPECT_LT(errors.sum(), 1e-12 * s.animation.poses.squaredNorm());
 
-  // 4H > 3P: the poses cannot hold 4H independent columns; so too for a single handle.
+  // The coordinates' spread does not depend on the animation's size: the same rig a thousand times smaller is exact
+  // too, to the rounding of solves that mix rest coordinates of 1e-3 with the homogeneous 1 (6.5e-12 of the energy
+  // here, 8e-16 at full size).
+  const Eigen::MatrixXd tiny_vbar = (Eigen::MatrixXd(4, n) << 1e-3 * vbar.topRows(3), vbar.row(3)).finished();
+  const Eigen::MatrixXd tiny_poses = 1e-3 * s.animation.poses;
+  const Eigen::MatrixXd tiny_z = detail::blend_coordinates(tiny_vbar, tiny_poses, so.handles);
+  ASSERT_EQ(tiny_z.cols(), n);
+  Animation tiny = s.animation;
+  tiny.rest *= 1e-3;
+  tiny.poses = tiny_poses;
+  project_onto_flat(tiny, detail::solve_transforms(tiny_vbar, tiny_poses, tiny_z, Eigen::VectorXd()), coords, errors);
+  EXPECT_LT(errors.sum(), 1e-9 * tiny_poses.squaredNorm());
+
+  // 4H > 3P: the poses cannot hold 4H independent columns; so too for a single handle; fewer than 5H vertices leave
+  // more than H solutions (16H unknowns, 3 equations per vertex); identical poses move no vertex differently.
   EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(3 * 6), so.handles).size(), 0);
   EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 1).size(), 0);
+  EXPECT_EQ(detail::blend_coordinates(vbar.leftCols(5 * so.handles - 1), s.animation.poses.leftCols(5 * so.handles - 1),
+                                      so.handles)
+                .size(),
+            0);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.rest.transpose().replicate(so.poses, 1), so.handles).size(), 0);
 }

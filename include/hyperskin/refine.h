@@ -36,7 +36,7 @@ struct RefineOptions {
   /// rigid motions re-fitted to the clusters of each vertex's largest weight.
   int max_influences = 0;
   /// Every handle transform a rotation plus a translation in every pose. The start is the best of three: rigid points
-  /// of Step 3's flat, found from its corners by alternating projections (Step 3's corners are extrapolated points of
+  /// of Step 3's flat, found from its corners by damped Gauss–Newton (Step 3's corners are extrapolated points of
   /// the flat, often far from any rigid motion; when the animation is rigid, the true bones are rigid points of the
   /// flat), and rigid motions fitted to clusters of vertices (seeded by each vertex's largest weight, or by
   /// farthest-point sampling of the trajectories and Lloyd iterations), improved by k-means rounds with rigid motions

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "parallel.h"
+#include "sampling.h"
 #include "skinning_systems.h"
 
 namespace hyperskin::detail {
@@ -20,14 +21,14 @@ Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank) {
   // Y = data · omega, computed in fixed row blocks; then alternate Y ← data · (dataᵀ · Y) with re-orthonormalisation.
   auto times_data = [&](const Eigen::MatrixXd& x) {  // data (dim by n) · x (n by w)
     Eigen::MatrixXd y(dim, x.cols());
-    parallel_blocks(dim, 64,
-                            [&](int b, int e) { y.middleRows(b, e - b).noalias() = data.middleRows(b, e - b) * x; });
+    parallel_blocks(dim, 64, [&](int b, int e) { y.middleRows(b, e - b).noalias() = data.middleRows(b, e - b) * x; });
     return y;
   };
   auto times_data_t = [&](const Eigen::MatrixXd& y) {  // dataᵀ (n by dim) · y (dim by w)
     Eigen::MatrixXd x(n, y.cols());
-    parallel_blocks(
-        n, kVertexBlock, [&](int b, int e) { x.middleRows(b, e - b).noalias() = data.middleCols(b, e - b).transpose() * y; });
+    parallel_blocks(n, kVertexBlock, [&](int b, int e) {
+      x.middleRows(b, e - b).noalias() = data.middleCols(b, e - b).transpose() * y;
+    });
     return x;
   };
   auto orthonormal = [](const Eigen::MatrixXd& y) {
@@ -58,38 +59,59 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
 
 /// Most handles for blend_coordinates.
 constexpr int kMaxBlendHandles = 64;
+/// Most vertices whose equations blend_coordinates sums (a stratified sample beyond): enough to fix the 16H unknowns
+/// many times over, and a bound on its cost (the sums cost N·(16H)²/2 and N·(3P)² multiply-adds).
+constexpr int kMaxBlendVertices = 16384;
 
 Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles) {
   const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
-  // (The eigensolve below is of a 16H by 16H matrix: 0.08 s at H = 40, 1.3 s at H = 100; beyond kMaxBlendHandles
-  // it would cost more than the trial is worth.)
-  if (H < 2 || H > kMaxBlendHandles || r > rows || n < r) return {};
+  // X has 16H unknowns, each vertex gives 3 equations, and H solutions must remain: N ≥ 5H. (The eigensolve below is
+  // of a 16H by 16H matrix: 0.08 s at H = 40, 1.3 s at H = 100; beyond kMaxBlendHandles it would cost more than the
+  // trial is worth.)
+  if (H < 2 || H > kMaxBlendHandles || r > rows || n < 5 * H) return {};
+  std::vector<int> sample;
+  if (n > kMaxBlendVertices) sample = stratified_sample(n, kMaxBlendVertices);
+  const int m_all = sample.empty() ? n : static_cast<int>(sample.size());
+  auto vertex = [&](int k) { return sample.empty() ? k : sample[k]; };
+  Eigen::MatrixXd sampled_poses;
+  if (!sample.empty()) {
+    sampled_poses.resize(rows, m_all);
+    for (int k = 0; k < m_all; ++k) sampled_poses.col(k) = poses.col(vertex(k));
+  }
+  const Eigen::MatrixXd& summed = sample.empty() ? poses : sampled_poses;
   // U: the trajectories' top r left singular vectors; c_i = Uᵀ v'_i. From the eigenvectors of their rows' Gram matrix
   // up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond, which loses the smallest of the 4H
   // directions sooner (on 216 exact tubes of 20 poses, 7 fits above E_RMS 1e-3 against 3).
   Eigen::MatrixXd span;
   if (rows <= 1024)
-    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(poses * poses.transpose()).eigenvectors().rightCols(r);
+    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(summed * summed.transpose()).eigenvectors().rightCols(r);
   else
-    span = principal_directions(poses, r);
+    span = principal_directions(summed, r);
   const Eigen::MatrixXd c = span.transpose() * poses;  // r by N
+  // The trajectories must span all r dimensions (the squared singular values are c's rows' squared norms): identical
+  // poses, or fewer distinct bones than H, leave some at rounding level, and the eigenvectors below would mix them in.
+  const Eigen::VectorXd power = c.rowwise().squaredNorm();
+  if (!(power.minCoeff() > 1e-20 * power.maxCoeff())) return {};
   // The normal matrix of X c_i ∥ v̄_i over vec(X) (X 4 by r, column-major): Σ_i c_i c_iᵀ ⊗ (I − v̂_i v̂_iᵀ)
-  // = (C Cᵀ) ⊗ I − K Kᵀ, with K's column i = c_i ⊗ v̂_i (built a block of vertices at a time).
-  const Eigen::MatrixXd cc = c * c.transpose();
-  Eigen::MatrixXd normal = Eigen::MatrixXd::Zero(4 * r, 4 * r);
-  for (int q = 0; q < r; ++q)
-    for (int p = 0; p < r; ++p) normal.block<4, 4>(4 * p, 4 * q).diagonal().setConstant(cc(p, q));
+  // = (C Cᵀ) ⊗ I − K Kᵀ, with K's column i = c_i ⊗ v̂_i (built a block of vertices at a time), over the sample.
   const Eigen::RowVectorXd lengths = vbar.colwise().norm();
+  Eigen::MatrixXd cc = Eigen::MatrixXd::Zero(r, r);
+  Eigen::MatrixXd normal = Eigen::MatrixXd::Zero(4 * r, 4 * r);
   constexpr int kBlock = 512;
-  Eigen::MatrixXd k(4 * r, kBlock);
-  for (int b = 0; b < n; b += kBlock) {
-    const int m = std::min(kBlock, n - b);
-    for (int i = 0; i < m; ++i) {
-      const Eigen::Vector4d v = vbar.col(b + i) / lengths(b + i);
-      for (int q = 0; q < r; ++q) k.col(i).segment<4>(4 * q) = c(q, b + i) * v;
+  Eigen::MatrixXd k(4 * r, kBlock), cb(r, kBlock);
+  for (int b = 0; b < m_all; b += kBlock) {
+    const int m = std::min(kBlock, m_all - b);
+    for (int t = 0; t < m; ++t) {
+      const int i = vertex(b + t);
+      const Eigen::Vector4d v = vbar.col(i) / lengths(i);
+      cb.col(t) = c.col(i);
+      for (int q = 0; q < r; ++q) k.col(t).segment<4>(4 * q) = c(q, i) * v;
     }
+    cc.selfadjointView<Eigen::Lower>().rankUpdate(cb.leftCols(m));
     normal.selfadjointView<Eigen::Lower>().rankUpdate(k.leftCols(m), -1.0);
   }
+  for (int q = 0; q < r; ++q)
+    for (int p = q; p < r; ++p) normal.block<4, 4>(4 * p, 4 * q).diagonal().array() += cc(p, q);
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> blocks(normal.selfadjointView<Eigen::Lower>());
   // u_iq = v̂_iᵀ X_q c_i / |v̄_i|, X_q from the q-th smallest eigenvector.
   Eigen::MatrixXd u(H, n);
@@ -99,13 +121,24 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
     u.row(q) = (vbar.array() * y.array()).colwise().sum() / lengths.array().square();
   }
   // ℓ with ℓᵀu_i ≈ 1 (the weights sum to 1); then η_i = ℓ⊥ᵀu_i, u_i's coordinates within that hyperplane (an
-  // invertible map there), and z_i = (1 − Σ η_i, η_i).
+  // invertible map there), centred and whitened: the eigenvectors' arbitrary scale would otherwise set the flat's,
+  // and with it the conditioning of the global step (its ridge) and of Step 3 (measured by a review: the short tube's
+  // --rigid fit of seed 102 1.6e-4 → 3.4e-6 with the spread normalised). Then z_i = (1 − Σ η_i, η_i). Vertices whose
+  // η do not span H − 1 dimensions (identical poses, too few distinct motions) give no start.
   const Eigen::VectorXd ell = (u * u.transpose()).ldlt().solve(u * Eigen::VectorXd::Ones(n));
   if (!ell.allFinite() || ell.norm() == 0) return {};
   const Eigen::HouseholderQR<Eigen::MatrixXd> qr(ell);
   const Eigen::MatrixXd basis = qr.householderQ();  // H by H orthogonal, first column ∥ ℓ
+  Eigen::MatrixXd eta = basis.rightCols(H - 1).transpose() * u;
+  eta.colwise() -= eta.rowwise().mean();
+  const Eigen::MatrixXd covariance = eta * eta.transpose() / n;
+  const Eigen::LLT<Eigen::MatrixXd> spread(covariance);
+  const double reference = u.squaredNorm() / n;  // ≥ 1 / |ℓ|², since ℓᵀu_i ≈ 1
+  if (spread.info() != Eigen::Success ||
+      !(spread.matrixL().toDenseMatrix().diagonal().array().square() > 1e-12 * reference).all())
+    return {};
   Eigen::MatrixXd coords(H, n);
-  coords.bottomRows(H - 1) = basis.rightCols(H - 1).transpose() * u;
+  coords.bottomRows(H - 1) = spread.matrixL().solve(eta);
   coords.row(0) = Eigen::RowVectorXd::Ones(n) - coords.bottomRows(H - 1).colwise().sum();
   if (!coords.allFinite()) return {};
   return coords;

@@ -27,11 +27,15 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
 /// span the true blocks, and u_iq = v̂_iᵀ X_q c_i / |v̄_i| are the weights up to a linear map, which one linear
 /// functional (ℓᵀu_i = 1, least squares) turns into affine coordinates. For an animation that is not exactly skinning
 /// it is a least-squares guess, one start among the others.
-/// @param[in] vbar   4 by N homogeneous rest positions (N ≥ 4H)
+/// The coordinates are centred and whitened (unit covariance of the last H − 1). Above 16384 vertices the sums
+/// are taken over a stratified sample of them.
+/// @param[in] vbar   4 by N homogeneous rest positions (N ≥ 5H)
 /// @param[in] poses  3P by N deformed positions
 /// @return H by N coordinates (columns sum to 1), or an empty matrix where the trajectories cannot tell the 4H
-///         columns apart (4H > 3P, or N < 4H), for H < 2 or H > 64 (its eigensolve grows as H³), or where the solve
-///         is not finite
+///         columns apart (4H > 3P, N < 5H, or trajectories that span fewer than 4H dimensions to 1e-10 of the
+///         largest singular value: identical poses, fewer distinct bones than H), for H < 2 or H > 64 (its
+///         eigensolve grows as H³), where the coordinates do not span H − 1 dimensions, or where the solve is not
+///         finite
 Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles);
 
 }  // namespace hyperskin::detail

@@ -131,9 +131,12 @@ void Refiner::rotations_in_span(int iterations) {
     if (j < static_cast<int>(locked_.size()) && locked_[j]) return;
     Eigen::VectorXd a = Eigen::VectorXd::Unit(H_, j), rot = rotations(a);
     double f = (lin * a - rot).squaredNorm(), damping = 1e-6;
+    // Rounding level of f (|L − R|² over 9P entries of size ~1): below it no step is an improvement.
+    const double floor = 1e-28 * P_ * (1.0 + scale);
     Eigen::MatrixXd design(6 * P_, H_), kkt(H_ + 1, H_ + 1);
     Eigen::VectorXd target(6 * P_), rhs(H_ + 1);
-    for (int it = 0; it < iterations && f > 0; ++it) {
+    bool settled = H_ < 2;  // a single handle's span is the handle itself
+    for (int it = 0; it < iterations && !settled && f > floor; ++it) {
       // sym(R_pᵀ L_pj) per handle, as 6 numbers (off-diagonals times √2, so that the sum of squares is |·|²).
       for (int p = 0; p < P_; ++p) {
         const Eigen::Matrix3d r = rot.segment<9>(9 * p).reshaped(3, 3);
@@ -147,7 +150,7 @@ void Refiner::rotations_in_span(int iterations) {
       const Eigen::MatrixXd gram = design.transpose() * design;
       const Eigen::VectorXd moment = design.transpose() * target;
       bool improved = false;
-      for (int attempt = 0; attempt < 8 && !improved; ++attempt, damping *= 10) {
+      for (int attempt = 0; attempt < 8 && !improved; ++attempt) {
         // min |design·a − target|² + μ|a − a_now|² subject to 1ᵀa = 1, by its KKT system.
         const double mu = damping * scale;
         kkt.setZero();
@@ -158,17 +161,16 @@ void Refiner::rotations_in_span(int iterations) {
         rhs.head(H_) = moment + mu * a;
         rhs(H_) = 1.0;
         const Eigen::VectorXd next = kkt.partialPivLu().solve(rhs).head(H_);
-        if (!next.allFinite()) continue;
-        const Eigen::VectorXd next_rot = rotations(next);
-        const double next_f = (lin * next - next_rot).squaredNorm();
+        const Eigen::VectorXd next_rot = next.allFinite() ? rotations(next) : rot;
+        const double next_f = next.allFinite() ? (lin * next - next_rot).squaredNorm() : f;
         if (next_f < f) {
           improved = true;
           const double change = (next - a).cwiseAbs().maxCoeff();
-          a = next, rot = next_rot;
-          const bool settled = change < 1e-12 || f - next_f <= 1e-15 * f;
-          f = next_f;
-          damping = std::max(damping / 100, 1e-12);
-          if (settled) it = iterations;
+          settled = change < 1e-12 || f - next_f <= 1e-15 * f;
+          a = next, rot = next_rot, f = next_f;
+          damping = std::max(damping / 10, 1e-12);
+        } else {
+          damping *= 10;
         }
       }
       if (!improved) break;

@@ -48,10 +48,10 @@ class Refiner {
   /// Replaces every transform's linear part by its nearest rotation.
   void project_to_rotations();
   /// Every (unlocked) handle's transforms become a rigid point of the affine span of all handles' transforms (in
-  /// Step 3's rig: of the flat), the one that alternating projections started at the handle itself reach: the linear
-  /// parts' nearest rotations in every pose, then the point of the span whose linear parts are nearest to them (a
-  /// least-squares problem in the H affine coordinates), until the coordinates settle (at most `iterations` rounds).
-  /// Its translations are the span point's. When the animation is rigid, the true bones are rigid points of the flat
+  /// Step 3's rig: of the flat), the one that a local search started at the handle itself reaches: damped
+  /// Gauss–Newton on the H affine coordinates a for Σ_p |L_p(a) − R_p(a)|² (R_p the nearest rotation of the linear
+  /// part L_p), at most `iterations` steps; then the linear parts become those rotations. Its translations are the
+  /// span point's. Two handles can end at the same rigid point (the caller compares this start with others). When the animation is rigid, the true bones are rigid points of the flat
   /// even where Step 3's corners are not (no vertex moves with one bone alone), and this finds them from the corners.
   void rotations_in_span(int iterations);
   /// Weights given the transforms, colour by colour (one colour without smoothness), with at most max_influences
