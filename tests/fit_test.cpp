@@ -438,15 +438,14 @@ TEST(ExactRig, RigidRefinementRecoversExactRigs) {
 // 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices, 30 poses): Step 2 crawls from the PCA
 // and cluster starts (seed 8: E_RMS 0.14–0.39 after 3000 iterations from each); the start from the trajectories'
 // blend structure is exact. Before it, 3 of these 11 seeds failed the dense fit (worst 0.50) and 6 the rigid one
-// (worst 0.047). The rigid fit's bound is looser: the flat is weakly determined here (each ring has one x, so a
-// handle's x column and translation are told apart only by the weights' variation around the ring), its rigid points
-// are off by 1e-6 to 4e-3 (GCC and clang's rounding differ), and the rigid passes then gain about 1 % each: GCC worst
-// 4.5e-5 over seeds 100–129, the clang ASan build 1.01e-3 on seed 102 after the 100 passes.
+// (worst 0.047). The flat is weakly determined here (each ring has one x), so the rigid start depends on the blend
+// start's conditioning: with unwhitened coordinates the clang ASan build's seed 102 ended at 1.01e-3 with --rigid;
+// whitened, its worst of these seeds is 2.9e-5 (GCC, -march=native: 9.4e-6).
 TEST(ExactRig, DenseWeightsOnAShortTube) {
   for (unsigned seed : {8u, 100u, 101u, 102u, 103u, 104u, 105u, 106u, 107u, 108u, 109u}) {
     const Animation a = rigid_tube(6, 30, seed, 10).animation;
     EXPECT_LT(exact_fit_error(a, 6), 1e-3) << "seed " << seed;
-    EXPECT_LT(exact_fit_error(a, 6, true), 2e-3) << "seed " << seed << ", rigid";
+    EXPECT_LT(exact_fit_error(a, 6, true), 1e-3) << "seed " << seed << ", rigid";
   }
 }
 
