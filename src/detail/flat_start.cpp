@@ -81,7 +81,7 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
   const Eigen::MatrixXd& summed = sample.empty() ? poses : sampled_poses;
   // U: the trajectories' top r left singular vectors; c_i = Uᵀ v'_i. From the eigenvectors of their rows' Gram matrix
   // up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond, which loses the smallest of the 4H
-  // directions sooner (on 216 exact tubes of 20 poses, 7 fits above E_RMS 1e-3 against 3).
+  // directions sooner (on 216 exact tubes of 20 poses, before the whitening below: 7 fits above E_RMS 1e-3 against 3).
   Eigen::MatrixXd span;
   if (rows <= 1024)
     span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(summed * summed.transpose()).eigenvectors().rightCols(r);
@@ -122,9 +122,9 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
   }
   // ℓ with ℓᵀu_i ≈ 1 (the weights sum to 1); then η_i = ℓ⊥ᵀu_i, u_i's coordinates within that hyperplane (an
   // invertible map there), centred and whitened: the eigenvectors' arbitrary scale would otherwise set the flat's,
-  // and with it the conditioning of the global step (its ridge) and of Step 3 (measured by a review: the short tube's
-  // --rigid fit of seed 102 1.6e-4 → 3.4e-6 with the spread normalised). Then z_i = (1 − Σ η_i, η_i). Vertices whose
-  // η do not span H − 1 dimensions (identical poses, too few distinct motions) give no start.
+  // and with it the conditioning of the global step (its ridge) and of Step 3 (the short tube's --rigid fit of seed
+  // 102: 1.5e-5 → 9.4e-6 with GCC, 1.01e-3 → at most 2.9e-5 in the clang ASan build). Then z_i = (1 − Σ η_i, η_i).
+  // Vertices whose η do not span H − 1 dimensions give no start.
   const Eigen::VectorXd ell = (u * u.transpose()).ldlt().solve(u * Eigen::VectorXd::Ones(n));
   if (!ell.allFinite() || ell.norm() == 0) return {};
   const Eigen::HouseholderQR<Eigen::MatrixXd> qr(ell);
