@@ -631,11 +631,13 @@ TEST_F(Cli, ByDefaultOneLinePerStageAndTheLastNamesTheFiles) {
   for (const char* needle : {"E_RMS ", "distance RMS ", "max ", "in the input's units", "weights.npy", "transforms.npy",
                              "skin.txt", "report.json", "rig.glb"})
     EXPECT_NE(last.find(needle), std::string::npos) << needle << " in " << last;
-  // -v: a line per iteration as well.
+  // -v: a line per start and per iteration or pass as well. (This example is an exact rig, whose blend-structure
+  // start leaves Step 2 no iteration to run: the refinement's passes show the per-iteration lines.)
   r = run(args + " --force -v");
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_GT(std::count(r.err.begin(), r.err.end(), '\n'), 30) << r.err;
-  EXPECT_NE(r.err.find("[step 2  ] iteration 1 "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("[step 2  ] start from "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("[refine  ] placing the handles: pass 1 "), std::string::npos) << r.err;
 }
 
 TEST_F(Cli, OnATerminalALiveLineRewritesItself) {
