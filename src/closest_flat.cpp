@@ -217,7 +217,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube).
       const Eigen::MatrixXd coords =
           stop ? Eigen::MatrixXd() : detail::blend_coordinates(vbar, animation.poses, handles);
-      if (coords.size() > 0 && !stop) {
+      if (coords.size() > 0) {
         Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
         FlatSolver::normalize(flat);
         if (flat.allFinite())

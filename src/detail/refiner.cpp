@@ -135,6 +135,7 @@ void Refiner::rotations_in_span(int iterations) {
     const double floor = 1e-28 * P_ * (1.0 + scale);
     Eigen::MatrixXd design(6 * P_, H_), kkt(H_ + 1, H_ + 1);
     Eigen::VectorXd target(6 * P_), rhs(H_ + 1);
+    for (int p = 0; p < P_; ++p) target.segment<6>(6 * p) << 1, 1, 1, 0, 0, 0;  // sym(R_pᵀ L_p) = I
     bool settled = H_ < 2;  // a single handle's span is the handle itself
     for (int it = 0; it < iterations && !settled && f > floor; ++it) {
       // sym(R_pᵀ L_pj) per handle, as 6 numbers (off-diagonals times √2, so that the sum of squares is |·|²).
@@ -145,7 +146,6 @@ void Refiner::rotations_in_span(int iterations) {
           design.block<6, 1>(6 * p, k) << m(0, 0), m(1, 1), m(2, 2), std::sqrt(0.5) * (m(0, 1) + m(1, 0)),
               std::sqrt(0.5) * (m(0, 2) + m(2, 0)), std::sqrt(0.5) * (m(1, 2) + m(2, 1));
         }
-        target.segment<6>(6 * p) << 1, 1, 1, 0, 0, 0;
       }
       const Eigen::MatrixXd gram = design.transpose() * design;
       const Eigen::VectorXd moment = design.transpose() * target;
