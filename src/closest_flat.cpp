@@ -28,6 +28,10 @@ constexpr int kCoarseRatio = 10;
 /// Rounds of k-means with rigid motions for the start from clusters (as RefineOptions::cluster_rounds' default).
 constexpr int kClusterRounds = 20;
 
+/// E_RMS below which the blend structure's start with fewer bones than handles is kept (the bar for an exact
+/// rig recovered).
+constexpr double kExactStart = 1e-3;
+
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
 /// step, normalised, then the local step), which the weighted energy always uses.
 class Iteration {
@@ -215,13 +219,35 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
       // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube).
+      int bones = 0;
       const Eigen::MatrixXd coords =
-          stop ? Eigen::MatrixXd() : detail::blend_coordinates(vbar, animation.poses, handles);
+          stop ? Eigen::MatrixXd() : detail::blend_coordinates(vbar, animation.poses, handles, &bones);
       if (coords.size() > 0) {
         Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
         FlatSolver::normalize(flat);
         if (flat.allFinite())
           try_start(solver.evaluate(flat, weighted), 0.0, "blend", "start from the trajectories' blend structure");
+      }
+      if (bones > 0 && !stop) {
+        // Trajectories of fewer bones than handles (4 dimensions per bone): the flat of their blend structure with
+        // that many handles, widened to H − 1 dimensions by the best start's first handles. Any flat that holds the
+        // bones' flat fits an exact rig exactly, but from the other starts Step 2 converges to one that does not
+        // hold the bones, and the rigid refinement then misses them (57 of 90 fits of exact rigs of 5 kinds with 1
+        // or 3 handles more than bones above E_RMS 1e-3, against none from this start). Kept only where it is
+        // (nearly) exact.
+        const Eigen::MatrixXd few = detail::blend_coordinates(vbar, animation.poses, bones);
+        if (few.size() > 0) {
+          Eigen::MatrixXd flat(best.state.flat.rows(), handles);
+          flat.leftCols(bones) = detail::solve_transforms(vbar, animation.poses, few, Eigen::VectorXd());
+          flat.rightCols(handles - bones) = best.state.flat.leftCols(handles - bones);
+          FlatSolver::normalize(flat);
+          if (flat.allFinite()) {
+            State s = solver.evaluate(flat, weighted);
+            if (e_rms(s.error) < kExactStart)
+              try_start(std::move(s), 0.0, "blend",
+                        "start from the trajectories' blend structure (" + std::to_string(bones) + " bones)");
+          }
+        }
       }
     }
     return best;

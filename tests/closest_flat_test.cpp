@@ -1,6 +1,8 @@
 // Tests of Step 2 (closest_flat.h).
 #include <gtest/gtest.h>
 #include <hyperskin/closest_flat.h>
+#include <hyperskin/simplex.h>
+#include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
 #include <hyperskin/vertex_transforms.h>
 
@@ -285,4 +287,60 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
                 .size(),
             0);
   EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.rest.transpose().replicate(so.poses, 1), so.handles).size(), 0);
+}
+
+TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
+  // 4 bones fitted with 6 handles: the trajectories span 16 of the 24 dimensions that 6 handles' transforms could,
+  // so the 6-handle blend structure does not apply, and its bone count says which does.
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 20;
+  so.affine = 0.0;
+  so.seed = 12;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  const int n = s.animation.num_vertices();
+  Eigen::MatrixXd vbar(4, n);
+  vbar.topRows(3) = s.animation.rest.transpose();
+  vbar.row(3).setOnes();
+  int bones = -1;
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 6, &bones).size(), 0);
+  EXPECT_EQ(bones, 4);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 4, &bones).rows(), 4);  // applies: no count reported
+  EXPECT_EQ(bones, 0);
+  // With 4H > 3P too: 2 bones in 5 poses span 8 of the 15 rows, which 6 handles' 24 columns outnumber.
+  SyntheticOptions two = so;
+  two.handles = 2;
+  two.poses = 5;
+  const SyntheticAnimation u = make_synthetic_animation(two);
+  Eigen::MatrixXd uvbar(4, u.animation.num_vertices());
+  uvbar.topRows(3) = u.animation.rest.transpose();
+  uvbar.row(3).setOnes();
+  EXPECT_EQ(detail::blend_coordinates(uvbar, u.animation.poses, 6, &bones).size(), 0);
+  EXPECT_EQ(bones, 2);
+  // But 4 bones in those 5 poses fill all 15 rows: nothing tells them from 6 handles.
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(15), 6, &bones).size(), 0);
+  EXPECT_EQ(bones, 0);
+  // Identical poses leave dimensions out without fewer bones: a non-skinning animation of 5 poses, each twice, spans
+  // 15 of its 30 rows.
+  SyntheticOptions noisy = so;
+  noisy.poses = 5;
+  noisy.noise = 0.05;
+  const SyntheticAnimation t = make_synthetic_animation(noisy);
+  Eigen::MatrixXd twice(30, t.animation.num_vertices());
+  twice << t.animation.poses, t.animation.poses;
+  Eigen::MatrixXd tvbar(4, t.animation.num_vertices());
+  tvbar.topRows(3) = t.animation.rest.transpose();
+  tvbar.row(3).setOnes();
+  EXPECT_EQ(detail::blend_coordinates(tvbar, twice, 6, &bones).size(), 0);
+  EXPECT_EQ(bones, 0);
+
+  // Step 2 starts from it (the bones' flat, widened by the best other start's first handles) and is exact at once;
+  // so is Step 3's rig.
+  const VertexTransformsResult step1 = estimate_vertex_transforms(s.animation);
+  const ClosestFlatResult r = fit_closest_flat(s.animation, step1.transforms, step1.errors, 6);
+  EXPECT_EQ(r.start, "blend");
+  EXPECT_EQ(r.iterations, 0);
+  EXPECT_LT(r.squared_error, 1e-14 * s.animation.poses.squaredNorm());
+  const Rig rig = simplex_rig(r.flat, r.coords);
+  EXPECT_LT((skin(s.animation.rest, rig) - s.animation.poses).squaredNorm(), 1e-14 * s.animation.poses.squaredNorm());
 }

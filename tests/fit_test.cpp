@@ -435,6 +435,34 @@ TEST(ExactRig, RigidRefinementRecoversExactRigs) {
   EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 28, 48).animation, 6, true), 1e-3);
 }
 
+// The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user
+// rarely knows the count). Any flat that holds the bones' flat then fits, and Step 2 converged to one whose corners
+// are not the bones: the dense fits passed, but the rigid refinement missed (before: 8 of these 17 fits failed, E_RMS 0.0015–0.17;
+// 57 of 90 such fits of 5 kinds above 1e-3). The start from the blend structure with the bone count the trajectories
+// show (4 dimensions per bone) holds the bones' flat. Also with the positions rounded to an OBJ file's 6 decimals.
+TEST(ExactRig, MoreHandlesThanBones) {
+  struct Case {
+    std::string name;
+    Animation animation;
+    int bones;
+  };
+  std::vector<Case> cases = {
+      {"three pieces", side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)}), 4},
+      {"four influences", four_influences(), 8},
+      {"dense weights", rigid_tube(6, 30, 28, 48).animation, 6}};
+  Animation rounded = rigid_tube(4, 30, 24, 24, 0.6, 0.1).animation;
+  rounded.rest = (rounded.rest.array() * 1e6).round() / 1e6;
+  rounded.poses = (rounded.poses.array() * 1e6).round() / 1e6;
+  cases.push_back({"rounded to 6 decimals", rounded, 4});
+  for (const Case& c : cases)
+    for (int extra : {1, 3}) {
+      const int H = c.bones + extra;
+      EXPECT_LT(exact_fit_error(c.animation, H), 1e-3) << c.name << ", " << H << " handles";
+      EXPECT_LT(exact_fit_error(c.animation, H, true), 1e-3) << c.name << ", " << H << " handles, rigid";
+    }
+  EXPECT_LT(exact_fit_error(four_influences(), 10, true, 4), 1e-3) << "four influences, 10 handles, rigid, K = 4";
+}
+
 // 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices, 30 poses): Step 2 crawls from the PCA
 // and cluster starts (seed 8: E_RMS 0.14–0.39 after 3000 iterations from each); the start from the trajectories'
 // blend structure is exact. Before it, 3 of these 11 seeds failed the dense fit (worst 0.50) and 6 the rigid one

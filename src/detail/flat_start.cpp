@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <random>
 
 #include "parallel.h"
@@ -59,16 +60,46 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
 
 /// Most handles for blend_coordinates.
 constexpr int kMaxBlendHandles = 64;
+/// For blend_coordinates' bone count: a direction of the trajectories whose squared singular value is below this
+/// fraction of the largest one does not count (1e-6 in the singular values). Rounding to the 6 decimals of an OBJ
+/// file lifts the directions that an exact rig's trajectories lack above the 1e-20 of rounding alone: 90 fits of
+/// exact rigs of 5 kinds with 1 or 3 handles more than bones, positions rounded so, had 27 above E_RMS 1e-3 with
+/// 1e-20 here, none with 1e-12 or 1e-14.
+constexpr double kBoneSpanPower = 1e-12;
 /// Most vertices whose equations blend_coordinates sums (a stratified sample beyond): enough to fix the 16H unknowns
 /// many times over, and a bound on its cost (the sums cost N·(16H)²/2 and N·(3P)² multiply-adds).
 constexpr int kMaxBlendVertices = 16384;
 
-Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles) {
+namespace {
+
+/// The number of distinct rows of `m` (rows equal in every entry count once).
+int distinct_rows(const Eigen::MatrixXd& m) {
+  std::vector<int> order(m.rows());
+  std::iota(order.begin(), order.end(), 0);
+  auto less = [&](int a, int b) {
+    for (Eigen::Index c = 0; c < m.cols(); ++c)
+      if (m(a, c) != m(b, c)) return m(a, c) < m(b, c);
+    return false;
+  };
+  std::sort(order.begin(), order.end(), less);
+  int count = order.empty() ? 0 : 1;
+  for (size_t k = 1; k < order.size(); ++k) count += less(order[k - 1], order[k]);
+  return count;
+}
+
+}  // namespace
+
+Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
+                                  int* fewer_bones) {
+  if (fewer_bones) *fewer_bones = 0;
   const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
   // X has 16H unknowns, each vertex gives 3 equations, and H solutions must remain: N ≥ 5H. (The eigensolve below is
   // of a 16H by 16H matrix: 0.08 s at H = 40, 1.3 s at H = 100; beyond kMaxBlendHandles it would cost more than the
   // trial is worth.)
-  if (H < 2 || H > kMaxBlendHandles || r > rows || n < 5 * H) return {};
+  if (H < 2 || H > kMaxBlendHandles || n < 5 * H) return {};
+  // With 4H > 3P the trajectories cannot tell the 4H columns apart: only their rank is of use then (fewer_bones).
+  if (r > rows && !fewer_bones) return {};
+  const int width = std::min(r, rows);
   std::vector<int> sample;
   if (n > kMaxBlendVertices) sample = stratified_sample(n, kMaxBlendVertices);
   const int m_all = sample.empty() ? n : static_cast<int>(sample.size());
@@ -79,19 +110,28 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
     for (int k = 0; k < m_all; ++k) sampled_poses.col(k) = poses.col(vertex(k));
   }
   const Eigen::MatrixXd& summed = sample.empty() ? poses : sampled_poses;
-  // U: the trajectories' top r left singular vectors; c_i = Uᵀ v'_i. From the eigenvectors of their rows' Gram matrix
-  // up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond, which loses the smallest of the 4H
-  // directions sooner (on 216 exact tubes of 20 poses, before the whitening below: 7 fits above E_RMS 1e-3 against 3).
+  // U: the trajectories' top r left singular vectors (all 3P where that is fewer); c_i = Uᵀ v'_i. From the
+  // eigenvectors of their rows' Gram matrix up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond,
+  // which loses the smallest of the 4H directions sooner (on 216 exact tubes of 20 poses, before the whitening below:
+  // 7 fits above E_RMS 1e-3 against 3).
   Eigen::MatrixXd span;
   if (rows <= 1024)
-    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(summed * summed.transpose()).eigenvectors().rightCols(r);
+    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(summed * summed.transpose()).eigenvectors().rightCols(width);
   else
-    span = principal_directions(summed, r);
-  const Eigen::MatrixXd c = span.transpose() * poses;  // r by N
-  // The trajectories must span all r dimensions (the squared singular values are c's rows' squared norms): identical
-  // poses, or fewer distinct bones than H, leave some at rounding level, and the eigenvectors below would mix them in.
-  const Eigen::VectorXd power = c.rowwise().squaredNorm();
-  if (!(power.minCoeff() > 1e-20 * power.maxCoeff())) return {};
+    span = principal_directions(summed, width);
+  const Eigen::MatrixXd c = span.transpose() * poses;  // width by N
+  const Eigen::VectorXd power = c.rowwise().squaredNorm();  // the squared singular values
+  if (fewer_bones) {
+    // Rank k < 4H: an exact rig with these trajectories has at least ⌈k/4⌉ bones. Reported where that is fewer than
+    // H, where 3P tells that many bones' columns apart, and where identical rows (identical poses) do not explain the
+    // missing dimensions.
+    const int rank = static_cast<int>((power.array() > kBoneSpanPower * power.maxCoeff()).count());
+    const int bones = (rank + 3) / 4;
+    if (rank >= 8 && bones < H && 4 * bones <= rows && rank < distinct_rows(summed)) *fewer_bones = bones;
+  }
+  // The trajectories must span all r dimensions: identical poses, or fewer distinct bones than H, leave some at
+  // rounding level, and the eigenvectors below would mix them in.
+  if (r > rows || !(power.minCoeff() > 1e-20 * power.maxCoeff())) return {};
   // The normal matrix of X c_i ∥ v̄_i over vec(X) (X 4 by r, column-major): Σ_i c_i c_iᵀ ⊗ (I − v̂_i v̂_iᵀ)
   // = (C Cᵀ) ⊗ I − K Kᵀ, with K's column i = c_i ⊗ v̂_i (built a block of vertices at a time), over the sample.
   const Eigen::RowVectorXd lengths = vbar.colwise().norm();

@@ -31,11 +31,17 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
 /// are taken over a stratified sample of them.
 /// @param[in] vbar   4 by N homogeneous rest positions (N ≥ 5H)
 /// @param[in] poses  3P by N deformed positions
+/// @param[out] fewer_bones  if not null: where the trajectories span k < min(4H, 3P) dimensions to 1e-6 of the
+///         largest singular value (k ≥ 8), fewer than their distinct rows (identical poses alone leave dimensions
+///         out too), with ⌈k/4⌉ < H and 4⌈k/4⌉ ≤ 3P, that bone count B = ⌈k/4⌉ (an exact rig of B bones spans at
+///         most 4B dimensions); else 0. Also computed where 4H > 3P, and where coordinates are returned (directions
+///         between 1e-10 and 1e-6 of the largest singular value count for them, not for B).
 /// @return H by N coordinates (columns sum to 1), or an empty matrix where the trajectories cannot tell the 4H
-///         columns apart (4H > 3P, N < 5H, or trajectories that span fewer than 4H dimensions to 1e-10 of the
+///         columns apart (4H > 3P, N < 5H, or trajectories that span fewer than 4H dimensions to 1e-6 of the
 ///         largest singular value: identical poses, fewer distinct bones than H), for H < 2 or H > 64 (its
 ///         eigensolve grows as H³), where the coordinates do not span H − 1 dimensions, or where the solve is not
 ///         finite
-Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles);
+Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
+                                  int* fewer_bones = nullptr);
 
 }  // namespace hyperskin::detail
