@@ -218,36 +218,47 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
                 "start from rigid clusters of the trajectories");
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
-      // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube).
-      int bones = 0;
-      const Eigen::MatrixXd coords =
-          stop ? Eigen::MatrixXd() : detail::blend_coordinates(vbar, animation.poses, handles, &bones);
-      if (coords.size() > 0) {
-        Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
-        FlatSolver::normalize(flat);
-        if (flat.allFinite())
-          try_start(solver.evaluate(flat, weighted), 0.0, "blend", "start from the trajectories' blend structure");
-      }
-      if (bones > 0 && !stop) {
+      // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube). Returns whether it gave a start.
+      auto blend_starts = [&](const Eigen::MatrixXd& trajectories, const std::string& note) {
+        int bones = 0;
+        bool started = false;
+        const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, trajectories, handles, &bones);
+        if (coords.size() > 0) {
+          Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
+          FlatSolver::normalize(flat);
+          if (flat.allFinite()) {
+            try_start(solver.evaluate(flat, weighted), 0.0, "blend",
+                      "start from the trajectories' blend structure" + note);
+            started = true;
+          }
+        }
+        if (bones == 0 || stop) return started;
         // Trajectories of fewer bones than handles (4 dimensions per bone): the flat of their blend structure with
         // that many handles, widened to H − 1 dimensions by the best start's first handles. Any flat that holds the
         // bones' flat fits an exact rig exactly, but from the other starts Step 2 converges to one that does not
         // hold the bones, and the rigid refinement then misses them (57 of 90 fits of exact rigs of 5 kinds with 1
         // or 3 handles more than bones above E_RMS 1e-3, against none from this start). Kept only where it is
         // (nearly) exact.
-        const Eigen::MatrixXd few = detail::blend_coordinates(vbar, animation.poses, bones);
-        if (few.size() > 0) {
-          Eigen::MatrixXd flat(best.state.flat.rows(), handles);
-          flat.leftCols(bones) = detail::solve_transforms(vbar, animation.poses, few, Eigen::VectorXd());
-          flat.rightCols(handles - bones) = best.state.flat.leftCols(handles - bones);
-          FlatSolver::normalize(flat);
-          if (flat.allFinite()) {
-            State s = solver.evaluate(flat, weighted);
-            if (e_rms(s.error) < kExactStart)
-              try_start(std::move(s), 0.0, "blend",
-                        "start from the trajectories' blend structure (" + std::to_string(bones) + " bones)");
-          }
-        }
+        const Eigen::MatrixXd few = detail::blend_coordinates(vbar, trajectories, bones);
+        if (few.size() == 0) return started;
+        Eigen::MatrixXd flat(best.state.flat.rows(), handles);
+        flat.leftCols(bones) = detail::solve_transforms(vbar, animation.poses, few, Eigen::VectorXd());
+        flat.rightCols(handles - bones) = best.state.flat.leftCols(handles - bones);
+        FlatSolver::normalize(flat);
+        if (!flat.allFinite()) return started;
+        State s = solver.evaluate(flat, weighted);
+        if (!(e_rms(s.error) < kExactStart)) return started;
+        try_start(std::move(s), 0.0, "blend",
+                  "start from the trajectories' blend structure (" + std::to_string(bones) + " bones" + note + ")");
+        return true;
+      };
+      // A bone that never moves has a zero translation in every pose: its 4 columns span only 3 dimensions of the
+      // trajectories. Where nothing came of them, the trajectories with the homogeneous row appended (every vertex
+      // 1 in it: the transforms' fourth row (0, 0, 0, 1), which Σw = 1 reproduces) show that column too.
+      if (!stop && !blend_starts(animation.poses, "") && !stop) {
+        Eigen::MatrixXd with_ones(animation.poses.rows() + 1, n);
+        with_ones << animation.poses, Eigen::RowVectorXd::Ones(n);
+        blend_starts(with_ones, ", with the homogeneous row");
       }
     }
     return best;

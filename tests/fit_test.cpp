@@ -463,6 +463,26 @@ TEST(ExactRig, MoreHandlesThanBones) {
   EXPECT_LT(exact_fit_error(four_influences(), 10, true, 4), 1e-3) << "four influences, 10 handles, rigid, K = 4";
 }
 
+// A bone that never moves (a root that stays put) has a zero translation in every pose, so its 4 transform columns
+// span only 3 dimensions of the trajectories, and the bone count they show comes short; the trajectories with the
+// homogeneous row appended show it. Before: with 2 handles more than the 3, 4 or 6 bones, 36 of 36 rigid fits of
+// such tubes above E_RMS 1e-3 (0.0015–0.18; these: 0.025, 0.071, 0.112), none after; with the true count they passed.
+TEST(ExactRig, BoneThatNeverMoves) {
+  for (const auto& [bones, seed] : {std::pair{3, 531u}, std::pair{4, 541u}, std::pair{6, 561u}}) {
+    SyntheticAnimation s = rigid_tube(bones, 30, seed, 24);
+    Rig rig = s.truth;
+    Eigen::Matrix<double, 3, 4> still = Eigen::Matrix<double, 3, 4>::Zero();
+    still.leftCols<3>().setIdentity();
+    for (int p = 0; p < 30; ++p) set_transform_at(rig.transforms, p, 0, still);
+    Animation a = s.animation;
+    a.poses = skin(a.rest, rig);
+    for (int H : {bones, bones + 2}) {
+      EXPECT_LT(exact_fit_error(a, H), 1e-3) << bones << " bones, " << H << " handles";
+      EXPECT_LT(exact_fit_error(a, H, true), 1e-3) << bones << " bones, " << H << " handles, rigid";
+    }
+  }
+}
+
 // 6 bones with dense smooth weights on a short tube (10 rings of 16 vertices, 30 poses): Step 2 crawls from the PCA
 // and cluster starts (seed 8: E_RMS 0.14–0.39 after 3000 iterations from each); the start from the trajectories'
 // blend structure is exact. Before it, 3 of these 11 seeds failed the dense fit (worst 0.50) and 6 the rigid one
