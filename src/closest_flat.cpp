@@ -28,8 +28,8 @@ constexpr int kCoarseRatio = 10;
 /// Rounds of k-means with rigid motions for the start from clusters (as RefineOptions::cluster_rounds' default).
 constexpr int kClusterRounds = 20;
 
-/// E_RMS below which the blend structure's start with fewer bones than handles is kept (the bar for an exact
-/// rig recovered).
+/// E_RMS below which the start from the blend structure of fewer bones than handles is kept (the bar for an exact rig
+/// recovered).
 constexpr double kExactStart = 1e-3;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
@@ -53,6 +53,25 @@ class Iteration {
   detail::Lbfgs lbfgs_;
   bool use_lbfgs_;
 };
+
+/// The flat of the blend structure of `bones` bones (detail::blend_coordinates), widened to H − 1 dimensions by the
+/// first H − bones handles of `widening` (12P by H, another start's flat). Any flat that holds the bones' flat fits an
+/// exact rig of them exactly, but from the other starts Step 2 converged to flats that do not hold the bones, and the
+/// rigid refinement then missed them (57 of 90 fits of exact rigs of 5 kinds with 1 or 3 handles more than bones
+/// above E_RMS 1e-3, none from this start). Empty where the bones' blend structure gives no coordinates.
+Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, bool homogeneous_row,
+                                 int bones, const Eigen::MatrixXd& widening) {
+  const int handles = static_cast<int>(widening.cols());
+  if (bones >= handles) return {};
+  const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, poses, bones, homogeneous_row).coords;
+  if (coords.size() == 0) return {};
+  Eigen::MatrixXd flat(widening.rows(), handles);
+  flat.leftCols(bones) = detail::solve_transforms(vbar, poses, coords, Eigen::VectorXd());
+  flat.rightCols(handles - bones) = widening.leftCols(handles - bones);
+  FlatSolver::normalize(flat);
+  if (!flat.allFinite()) return {};
+  return flat;
+}
 
 /// What the start gives the main iteration.
 struct Start {
@@ -218,48 +237,42 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
                 "start from rigid clusters of the trajectories");
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
-      // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube). Returns whether it gave a start.
-      auto blend_starts = [&](const Eigen::MatrixXd& trajectories, const std::string& note) {
-        int bones = 0;
-        bool started = false;
-        const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, trajectories, handles, &bones);
-        if (coords.size() > 0) {
-          Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, coords, Eigen::VectorXd());
+      // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube). With fewer bones than handles, the flat of the
+      // bones' blend structure (fewer_bones_flat), kept only where it is (nearly) exact. Returns whether either was
+      // tried.
+      bool rank_deficient = false;
+      auto blend_starts = [&](bool homogeneous_row) {
+        const std::string note = homogeneous_row ? ", with the homogeneous row" : "";
+        const detail::BlendCoordinates blend =
+            detail::blend_coordinates(vbar, animation.poses, handles, homogeneous_row);
+        rank_deficient = blend.rank_deficient;
+        bool tried = false;
+        if (blend.coords.size() > 0) {
+          Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, blend.coords, Eigen::VectorXd());
           FlatSolver::normalize(flat);
           if (flat.allFinite()) {
             try_start(solver.evaluate(flat, weighted), 0.0, "blend",
                       "start from the trajectories' blend structure" + note);
-            started = true;
+            tried = true;
           }
         }
-        if (bones == 0 || stop) return started;
-        // Trajectories of fewer bones than handles (4 dimensions per bone): the flat of their blend structure with
-        // that many handles, widened to H − 1 dimensions by the best start's first handles. Any flat that holds the
-        // bones' flat fits an exact rig exactly, but from the other starts Step 2 converges to one that does not
-        // hold the bones, and the rigid refinement then misses them (57 of 90 fits of exact rigs of 5 kinds with 1
-        // or 3 handles more than bones above E_RMS 1e-3, against none from this start). Kept only where it is
-        // (nearly) exact.
-        const Eigen::MatrixXd few = detail::blend_coordinates(vbar, trajectories, bones);
-        if (few.size() == 0) return started;
-        Eigen::MatrixXd flat(best.state.flat.rows(), handles);
-        flat.leftCols(bones) = detail::solve_transforms(vbar, animation.poses, few, Eigen::VectorXd());
-        flat.rightCols(handles - bones) = best.state.flat.leftCols(handles - bones);
-        FlatSolver::normalize(flat);
-        if (!flat.allFinite()) return started;
-        State s = solver.evaluate(flat, weighted);
-        if (!(e_rms(s.error) < kExactStart)) return started;
-        try_start(std::move(s), 0.0, "blend",
-                  "start from the trajectories' blend structure (" + std::to_string(bones) + " bones" + note + ")");
-        return true;
+        if (blend.fewer_bones > 0 && !stop) {
+          const Eigen::MatrixXd flat =
+              fewer_bones_flat(vbar, animation.poses, homogeneous_row, blend.fewer_bones, best.state.flat);
+          State s = flat.size() > 0 ? solver.evaluate(flat, weighted) : State();
+          if (flat.size() > 0 && e_rms(s.error) < kExactStart) {
+            try_start(std::move(s), 0.0, "blend",
+                      "start from the trajectories' blend structure (" + std::to_string(blend.fewer_bones) +
+                          " bones" + note + ")");
+            tried = true;
+          }
+        }
+        return tried;
       };
       // A bone that never moves has a zero translation in every pose: its 4 columns span only 3 dimensions of the
-      // trajectories. Where nothing came of them, the trajectories with the homogeneous row appended (every vertex
-      // 1 in it: the transforms' fourth row (0, 0, 0, 1), which Σw = 1 reproduces) show that column too.
-      if (!stop && !blend_starts(animation.poses, "") && !stop) {
-        Eigen::MatrixXd with_ones(animation.poses.rows() + 1, n);
-        with_ones << animation.poses, Eigen::RowVectorXd::Ones(n);
-        blend_starts(with_ones, ", with the homogeneous row");
-      }
+      // trajectories, too few for its blend structure. Where nothing came of them and they lack dimensions, the
+      // trajectories with the homogeneous row appended (detail/flat_start.h) hold all 4.
+      if (!stop && !blend_starts(false) && rank_deficient && !stop) blend_starts(true);
     }
     return best;
   };

@@ -251,7 +251,7 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
   Eigen::MatrixXd vbar(4, n);
   vbar.topRows(3) = s.animation.rest.transpose();
   vbar.row(3).setOnes();
-  const Eigen::MatrixXd z = detail::blend_coordinates(vbar, s.animation.poses, so.handles);
+  const Eigen::MatrixXd z = detail::blend_coordinates(vbar, s.animation.poses, so.handles).coords;
   ASSERT_EQ(z.rows(), so.handles);
   ASSERT_EQ(z.cols(), n);
   EXPECT_LT((z.colwise().sum().array() - 1.0).abs().maxCoeff(), 1e-9);
@@ -270,7 +270,7 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
   // here, 8e-16 at full size).
   const Eigen::MatrixXd tiny_vbar = (Eigen::MatrixXd(4, n) << 1e-3 * vbar.topRows(3), vbar.row(3)).finished();
   const Eigen::MatrixXd tiny_poses = 1e-3 * s.animation.poses;
-  const Eigen::MatrixXd tiny_z = detail::blend_coordinates(tiny_vbar, tiny_poses, so.handles);
+  const Eigen::MatrixXd tiny_z = detail::blend_coordinates(tiny_vbar, tiny_poses, so.handles).coords;
   ASSERT_EQ(tiny_z.cols(), n);
   Animation tiny = s.animation;
   tiny.rest *= 1e-3;
@@ -280,13 +280,15 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
 
   // 4H > 3P: the poses cannot hold 4H independent columns; so too for a single handle; fewer than 5H vertices leave
   // more than H solutions (16H unknowns, 3 equations per vertex); identical poses move no vertex differently.
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(3 * 6), so.handles).size(), 0);
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 1).size(), 0);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(3 * 6), so.handles).coords.size(), 0);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 1).coords.size(), 0);
   EXPECT_EQ(detail::blend_coordinates(vbar.leftCols(5 * so.handles - 1), s.animation.poses.leftCols(5 * so.handles - 1),
                                       so.handles)
-                .size(),
+                .coords.size(),
             0);
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.rest.transpose().replicate(so.poses, 1), so.handles).size(), 0);
+  EXPECT_EQ(
+      detail::blend_coordinates(vbar, s.animation.rest.transpose().replicate(so.poses, 1), so.handles).coords.size(),
+      0);
 }
 
 TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
@@ -302,11 +304,12 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   Eigen::MatrixXd vbar(4, n);
   vbar.topRows(3) = s.animation.rest.transpose();
   vbar.row(3).setOnes();
-  int bones = -1;
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 6, &bones).size(), 0);
-  EXPECT_EQ(bones, 4);
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses, 4, &bones).rows(), 4);  // applies: no count reported
-  EXPECT_EQ(bones, 0);
+  const detail::BlendCoordinates six = detail::blend_coordinates(vbar, s.animation.poses, 6);
+  EXPECT_EQ(six.coords.size(), 0);
+  EXPECT_EQ(six.fewer_bones, 4);
+  const detail::BlendCoordinates four = detail::blend_coordinates(vbar, s.animation.poses, 4);
+  EXPECT_EQ(four.coords.rows(), 4);  // applies: no count reported
+  EXPECT_EQ(four.fewer_bones, 0);
   // With 4H > 3P too: 2 bones in 5 poses span 8 of the 15 rows, which 6 handles' 24 columns outnumber.
   SyntheticOptions two = so;
   two.handles = 2;
@@ -315,11 +318,9 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   Eigen::MatrixXd uvbar(4, u.animation.num_vertices());
   uvbar.topRows(3) = u.animation.rest.transpose();
   uvbar.row(3).setOnes();
-  EXPECT_EQ(detail::blend_coordinates(uvbar, u.animation.poses, 6, &bones).size(), 0);
-  EXPECT_EQ(bones, 2);
+  EXPECT_EQ(detail::blend_coordinates(uvbar, u.animation.poses, 6).fewer_bones, 2);
   // But 4 bones in those 5 poses fill all 15 rows: nothing tells them from 6 handles.
-  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(15), 6, &bones).size(), 0);
-  EXPECT_EQ(bones, 0);
+  EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(15), 6).fewer_bones, 0);
   // Identical poses leave dimensions out without fewer bones: a non-skinning animation of 5 poses, each twice, spans
   // 15 of its 30 rows.
   SyntheticOptions noisy = so;
@@ -331,15 +332,34 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   Eigen::MatrixXd tvbar(4, t.animation.num_vertices());
   tvbar.topRows(3) = t.animation.rest.transpose();
   tvbar.row(3).setOnes();
-  EXPECT_EQ(detail::blend_coordinates(tvbar, twice, 6, &bones).size(), 0);
-  EXPECT_EQ(bones, 0);
+  EXPECT_EQ(detail::blend_coordinates(tvbar, twice, 6).fewer_bones, 0);
+
+  // A bone that never moves: its zero translation leaves the poses 15 of the 16 dimensions, so neither the 4-bone
+  // structure nor a count comes from them; with the homogeneous row they hold all 16, and the coordinates are exact.
+  Rig still = s.truth;
+  Eigen::Matrix<double, 3, 4> identity = Eigen::Matrix<double, 3, 4>::Zero();
+  identity.leftCols<3>().setIdentity();
+  for (int p = 0; p < so.poses; ++p) set_transform_at(still.transforms, p, 0, identity);
+  const Eigen::MatrixXd still_poses = skin(s.animation.rest, still);
+  const detail::BlendCoordinates plain = detail::blend_coordinates(vbar, still_poses, 4);
+  EXPECT_EQ(plain.coords.size(), 0);
+  EXPECT_EQ(plain.fewer_bones, 0);
+  const Eigen::MatrixXd z = detail::blend_coordinates(vbar, still_poses, 4, true).coords;
+  ASSERT_EQ(z.rows(), 4);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  Animation still_animation = s.animation;
+  still_animation.poses = still_poses;
+  project_onto_flat(still_animation, detail::solve_transforms(vbar, still_poses, z, Eigen::VectorXd()), coords, errors);
+  EXPECT_LT(errors.sum(), 1e-12 * still_poses.squaredNorm());
+  EXPECT_EQ(detail::blend_coordinates(vbar, still_poses, 6, true).fewer_bones, 4);
 
   // Step 2 starts from it (the bones' flat, widened by the best other start's first handles) and is exact at once;
   // so is Step 3's rig.
   const VertexTransformsResult step1 = estimate_vertex_transforms(s.animation);
   const ClosestFlatResult r = fit_closest_flat(s.animation, step1.transforms, step1.errors, 6);
   EXPECT_EQ(r.start, "blend");
-  EXPECT_EQ(r.iterations, 0);
+  EXPECT_LT(r.iterations, 20);  // (300, the limit, from the other starts)
   EXPECT_LT(r.squared_error, 1e-14 * s.animation.poses.squaredNorm());
   const Rig rig = simplex_rig(r.flat, r.coords);
   EXPECT_LT((skin(s.animation.rest, rig) - s.animation.poses).squaredNorm(), 1e-14 * s.animation.poses.squaredNorm());

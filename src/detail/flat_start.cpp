@@ -63,9 +63,12 @@ constexpr int kMaxBlendHandles = 64;
 /// For blend_coordinates' bone count: a direction of the trajectories whose squared singular value is below this
 /// fraction of the largest one does not count (1e-6 in the singular values). Rounding to the 6 decimals of an OBJ
 /// file lifts the directions that an exact rig's trajectories lack above the 1e-20 of rounding alone: 90 fits of
-/// exact rigs of 5 kinds with 1 or 3 handles more than bones, positions rounded so, had 27 above E_RMS 1e-3 with
-/// 1e-20 here, none with 1e-12 or 1e-14.
+/// exact rigs of 5 kinds with 1 or 3 handles more than bones, positions rounded so, had 9 above E_RMS 1e-3 with 1e-20
+/// here, none with 1e-12. The threshold is relative: a model rounded more coarsely than about 2e-5 of its
+/// diagonal gets no count.
 constexpr double kBoneSpanPower = 1e-12;
+/// For the bone count: the factor by which the dimensions left out must lie below the smallest one counted.
+constexpr double kBoneSpanGap = 1e6;
 /// Most vertices whose equations blend_coordinates sums (a stratified sample beyond): enough to fix the 16H unknowns
 /// many times over, and a bound on its cost (the sums cost N·(16H)²/2 and N·(3P)² multiply-adds).
 constexpr int kMaxBlendVertices = 16384;
@@ -89,16 +92,15 @@ int distinct_rows(const Eigen::MatrixXd& m) {
 
 }  // namespace
 
-Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
-                                  int* fewer_bones) {
-  if (fewer_bones) *fewer_bones = 0;
-  const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
+BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
+                                   bool homogeneous_row) {
+  BlendCoordinates result;
+  const int n = static_cast<int>(poses.cols()), pose_rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
+  const int rows = pose_rows + (homogeneous_row ? 1 : 0);  // of the trajectories as used
   // X has 16H unknowns, each vertex gives 3 equations, and H solutions must remain: N ≥ 5H. (The eigensolve below is
   // of a 16H by 16H matrix: 0.08 s at H = 40, 1.3 s at H = 100; beyond kMaxBlendHandles it would cost more than the
-  // trial is worth.)
-  if (H < 2 || H > kMaxBlendHandles || n < 5 * H) return {};
-  // With 4H > 3P the trajectories cannot tell the 4H columns apart: only their rank is of use then (fewer_bones).
-  if (r > rows && !fewer_bones) return {};
+  // trial is worth.) With 4H > rows the trajectories cannot tell the 4H columns apart: only the bone count is of use.
+  if (H < 2 || H > kMaxBlendHandles || n < 5 * H) return result;
   const int width = std::min(r, rows);
   std::vector<int> sample;
   if (n > kMaxBlendVertices) sample = stratified_sample(n, kMaxBlendVertices);
@@ -106,32 +108,59 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
   auto vertex = [&](int k) { return sample.empty() ? k : sample[k]; };
   Eigen::MatrixXd sampled_poses;
   if (!sample.empty()) {
-    sampled_poses.resize(rows, m_all);
+    sampled_poses.resize(pose_rows, m_all);
     for (int k = 0; k < m_all; ++k) sampled_poses.col(k) = poses.col(vertex(k));
   }
   const Eigen::MatrixXd& summed = sample.empty() ? poses : sampled_poses;
-  // U: the trajectories' top r left singular vectors (all 3P where that is fewer); c_i = Uᵀ v'_i. From the
+  // U: the trajectories' top r left singular vectors (all of them where there are fewer rows); c_i = Uᵀ v'_i. From the
   // eigenvectors of their rows' Gram matrix up to 1024 rows (at most 0.3 s); by randomized subspace iteration beyond,
   // which loses the smallest of the 4H directions sooner (on 216 exact tubes of 20 poses, before the whitening below:
-  // 7 fits above E_RMS 1e-3 against 3).
+  // 7 fits above E_RMS 1e-3 against 3). The homogeneous row (1 for every vertex) is one more row and column of the
+  // Gram matrix, and its part of c_i is U's last row.
   Eigen::MatrixXd span;
-  if (rows <= 1024)
-    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(summed * summed.transpose()).eigenvectors().rightCols(width);
-  else
+  if (rows <= 1024) {
+    Eigen::MatrixXd gram(rows, rows);
+    gram.topLeftCorner(pose_rows, pose_rows).noalias() = summed * summed.transpose();
+    if (homogeneous_row) {
+      gram.col(pose_rows).head(pose_rows) = summed.rowwise().sum();
+      gram.row(pose_rows).head(pose_rows) = gram.col(pose_rows).head(pose_rows).transpose();
+      gram(pose_rows, pose_rows) = m_all;
+    }
+    span = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(gram).eigenvectors().rightCols(width);
+  } else if (homogeneous_row) {
+    Eigen::MatrixXd with_row(rows, m_all);
+    with_row << summed, Eigen::RowVectorXd::Ones(m_all);
+    span = principal_directions(with_row, width);
+  } else {
     span = principal_directions(summed, width);
-  const Eigen::MatrixXd c = span.transpose() * poses;  // width by N
+  }
+  Eigen::MatrixXd c = span.topRows(pose_rows).transpose() * poses;  // width by N
+  if (homogeneous_row) c.colwise() += span.row(pose_rows).transpose();
   const Eigen::VectorXd power = c.rowwise().squaredNorm();  // the squared singular values
-  if (fewer_bones) {
+  {
     // Rank k < 4H: an exact rig with these trajectories has at least ⌈k/4⌉ bones. Reported where that is fewer than
-    // H, where 3P tells that many bones' columns apart, and where identical rows (identical poses) do not explain the
-    // missing dimensions.
-    const int rank = static_cast<int>((power.array() > kBoneSpanPower * power.maxCoeff()).count());
+    // H, where the rows tell that many bones' columns apart, and where identical rows (identical poses) do not
+    // explain the missing dimensions (exactly identical ones only: near repeats, as horse-gallop's second half of
+    // poses, pass, and the caller's check of the start's error is what drops them).
+    const double top = power.maxCoeff();
+    const int rank = static_cast<int>((power.array() > kBoneSpanPower * top).count());
     const int bones = (rank + 3) / 4;
-    if (rank >= 8 && bones < H && 4 * bones <= rows && rank < distinct_rows(summed)) *fewer_bones = bones;
+    // And only across a clear gap: the dimensions left out at least kBoneSpanGap below the smallest one counted.
+    double counted = top, left = 0;  // the smallest power counted, the largest left out
+    for (int q = 0; q < width; ++q) {
+      if (power(q) > kBoneSpanPower * top)
+        counted = std::min(counted, power(q));
+      else
+        left = std::max(left, power(q));
+    }
+    result.rank_deficient = rank < width && left * kBoneSpanGap <= counted;
+    if (result.rank_deficient && rank >= 8 && bones < H && 4 * bones <= rows &&
+        rank < distinct_rows(summed) + (homogeneous_row ? 1 : 0))
+      result.fewer_bones = bones;
   }
   // The trajectories must span all r dimensions: identical poses, or fewer distinct bones than H, leave some at
   // rounding level, and the eigenvectors below would mix them in.
-  if (r > rows || !(power.minCoeff() > 1e-20 * power.maxCoeff())) return {};
+  if (r > rows || !(power.minCoeff() > 1e-20 * power.maxCoeff())) return result;
   // The normal matrix of X c_i ∥ v̄_i over vec(X) (X 4 by r, column-major): Σ_i c_i c_iᵀ ⊗ (I − v̂_i v̂_iᵀ)
   // = (C Cᵀ) ⊗ I − K Kᵀ, with K's column i = c_i ⊗ v̂_i (built a block of vertices at a time), over the sample.
   const Eigen::RowVectorXd lengths = vbar.colwise().norm();
@@ -166,7 +195,7 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
   // 102: 1.5e-5 → 9.4e-6 with GCC, 1.01e-3 → at most 2.9e-5 in the clang ASan build). Then z_i = (1 − Σ η_i, η_i).
   // Vertices whose η do not span H − 1 dimensions give no start.
   const Eigen::VectorXd ell = (u * u.transpose()).ldlt().solve(u * Eigen::VectorXd::Ones(n));
-  if (!ell.allFinite() || ell.norm() == 0) return {};
+  if (!ell.allFinite() || ell.norm() == 0) return result;
   const Eigen::HouseholderQR<Eigen::MatrixXd> qr(ell);
   const Eigen::MatrixXd basis = qr.householderQ();  // H by H orthogonal, first column ∥ ℓ
   Eigen::MatrixXd eta = basis.rightCols(H - 1).transpose() * u;
@@ -176,12 +205,12 @@ Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Matr
   const double reference = u.squaredNorm() / n;  // ≥ 1 / |ℓ|², since ℓᵀu_i ≈ 1
   if (spread.info() != Eigen::Success ||
       !(spread.matrixL().toDenseMatrix().diagonal().array().square() > 1e-12 * reference).all())
-    return {};
+    return result;
   Eigen::MatrixXd coords(H, n);
   coords.bottomRows(H - 1) = spread.matrixL().solve(eta);
   coords.row(0) = Eigen::RowVectorXd::Ones(n) - coords.bottomRows(H - 1).colwise().sum();
-  if (!coords.allFinite()) return {};
-  return coords;
+  if (coords.allFinite()) result.coords = std::move(coords);
+  return result;
 }
 
 }  // namespace hyperskin::detail

@@ -19,6 +19,26 @@ Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank);
 /// @param[in] order       vertex indices into transforms' columns, best fitted first
 Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<int>& order, int count, int handles);
 
+/// What blend_coordinates finds.
+struct BlendCoordinates {
+  /// H by N affine coordinates (columns sum to 1), or empty where the trajectories cannot tell the 4H columns apart
+  /// (4H > rows, N < 5H, or trajectories that span fewer than 4H dimensions to 1e-10 of the largest singular value:
+  /// identical poses, fewer distinct bones than H), for H < 2 or H > 64 (its eigensolve grows as H³), where the
+  /// coordinates do not span H − 1 dimensions, or where the solve is not finite.
+  Eigen::MatrixXd coords;
+  /// Where the trajectories span k < min(4H, rows) dimensions to 1e-6 of the largest singular value (k ≥ 8) across
+  /// a clear gap (rank_deficient), fewer than their distinct rows (exactly identical poses leave dimensions out too),
+  /// with ⌈k/4⌉ < H and 4⌈k/4⌉ ≤ rows:
+  /// B = ⌈k/4⌉, the fewest bones an exact rig with these trajectories can have (B bones span at most 4B
+  /// dimensions); else 0. Also where 4H > rows, and beside coordinates (directions between 1e-10 and 1e-6 of the
+  /// largest singular value count for those, not for B). Not a proof of an exact rig: near repeats of poses pass.
+  int fewer_bones = 0;
+  /// Whether the trajectories span fewer than min(4H, rows) dimensions to 1e-6 of the largest singular value, with
+  /// the rest at least 1e6 below the smallest one they span (a clear gap, as rounding leaves; not on real data with
+  /// near repeats of poses, such as horse-gallop's).
+  bool rank_deficient = false;
+};
+
 /// Every vertex's affine coordinates on the flat of the linear blend skinning that the trajectories hold, up to an
 /// affine map of the coordinates. An exact rig's trajectories are v'_i = G (w_i ⊗ v̄_i), G (3P by 4H) holding every
 /// handle's four transform columns. So they span 4H dimensions (U, their top 4H left singular vectors; c_i = Uᵀv'_i
@@ -31,17 +51,10 @@ Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<i
 /// are taken over a stratified sample of them.
 /// @param[in] vbar   4 by N homogeneous rest positions (N ≥ 5H)
 /// @param[in] poses  3P by N deformed positions
-/// @param[out] fewer_bones  if not null: where the trajectories span k < min(4H, 3P) dimensions to 1e-6 of the
-///         largest singular value (k ≥ 8), fewer than their distinct rows (identical poses alone leave dimensions
-///         out too), with ⌈k/4⌉ < H and 4⌈k/4⌉ ≤ 3P, that bone count B = ⌈k/4⌉ (an exact rig of B bones spans at
-///         most 4B dimensions); else 0. Also computed where 4H > 3P, and where coordinates are returned (directions
-///         between 1e-10 and 1e-6 of the largest singular value count for them, not for B).
-/// @return H by N coordinates (columns sum to 1), or an empty matrix where the trajectories cannot tell the 4H
-///         columns apart (4H > 3P, N < 5H, or trajectories that span fewer than 4H dimensions to 1e-6 of the
-///         largest singular value: identical poses, fewer distinct bones than H), for H < 2 or H > 64 (its
-///         eigensolve grows as H³), where the coordinates do not span H − 1 dimensions, or where the solve is not
-///         finite
-Eigen::MatrixXd blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
-                                  int* fewer_bones = nullptr);
+/// @param[in] homogeneous_row  use the trajectories with one more row, 1 for every vertex (the transforms' fourth
+///            row (0, 0, 0, 1), which Σw = 1 reproduces): a bone whose translation is zero in every pose spans 3
+///            dimensions of the poses alone, 4 with it. Then rows = 3P + 1 (else 3P) above.
+BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
+                                   bool homogeneous_row = false);
 
 }  // namespace hyperskin::detail
