@@ -23,6 +23,14 @@ SyntheticAnimation noisy_tube(double noise) {
   so.noise = noise;
   return make_synthetic_animation(so);
 }
+
+/// 4 by N: the rest positions as columns, with a row of ones.
+Eigen::MatrixXd homogeneous_rest(const Animation& a) {
+  Eigen::MatrixXd vbar(4, a.num_vertices());
+  vbar.topRows(3) = a.rest.transpose();
+  vbar.row(3).setOnes();
+  return vbar;
+}
 }  // namespace
 
 TEST(ClosestFlat, ExactLbsAnimationGivesAZeroErrorFlat) {
@@ -87,7 +95,7 @@ TEST(ClosestFlat, GradientOfTheGlobalSystemIsTheEnergysGradient) {
   // of project_onto_flat's energy along a random direction, at a random flat.
   const SyntheticAnimation s = noisy_tube(2e-3);
   const Animation& a = s.animation;
-  const int H = 5, n = a.num_vertices();
+  const int H = 5;
   Eigen::MatrixXd flat = s.truth.transforms * Eigen::MatrixXd::Random(4, H).cwiseAbs();
   flat += 0.1 * Eigen::MatrixXd::Random(flat.rows(), H);
   const Eigen::MatrixXd direction = Eigen::MatrixXd::Random(flat.rows(), H);
@@ -100,9 +108,7 @@ TEST(ClosestFlat, GradientOfTheGlobalSystemIsTheEnergysGradient) {
   const double h = 1e-5;
   const double numeric = (energy(flat + h * direction) - energy(flat - h * direction)) / (2 * h);
   energy(flat);
-  Eigen::MatrixXd vbar(4, n);
-  vbar.topRows(3) = a.rest.transpose();
-  vbar.row(3).setOnes();
+  const Eigen::MatrixXd vbar = homogeneous_rest(a);
   const detail::TransformSystem system = detail::transform_system(vbar, a.poses, coords, {});
   const Eigen::MatrixXd x = detail::stacked_transforms(flat);
   EXPECT_EQ(detail::unstacked_transforms(x), flat);
@@ -248,9 +254,7 @@ TEST(ClosestFlat, TheBlendStartIsExactOnAnExactRigAndAppliesOnlyWhereThePosesTel
   so.seed = 11;
   const SyntheticAnimation s = make_synthetic_animation(so);
   const int n = s.animation.num_vertices();
-  Eigen::MatrixXd vbar(4, n);
-  vbar.topRows(3) = s.animation.rest.transpose();
-  vbar.row(3).setOnes();
+  const Eigen::MatrixXd vbar = homogeneous_rest(s.animation);
   const Eigen::MatrixXd z = detail::blend_coordinates(vbar, s.animation.poses, so.handles).coords;
   ASSERT_EQ(z.rows(), so.handles);
   ASSERT_EQ(z.cols(), n);
@@ -300,10 +304,7 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   so.affine = 0.0;
   so.seed = 12;
   const SyntheticAnimation s = make_synthetic_animation(so);
-  const int n = s.animation.num_vertices();
-  Eigen::MatrixXd vbar(4, n);
-  vbar.topRows(3) = s.animation.rest.transpose();
-  vbar.row(3).setOnes();
+  const Eigen::MatrixXd vbar = homogeneous_rest(s.animation);
   const detail::BlendCoordinates six = detail::blend_coordinates(vbar, s.animation.poses, 6);
   EXPECT_EQ(six.coords.size(), 0);
   EXPECT_EQ(six.fewer_bones, 4);
@@ -315,9 +316,7 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   two.handles = 2;
   two.poses = 5;
   const SyntheticAnimation u = make_synthetic_animation(two);
-  Eigen::MatrixXd uvbar(4, u.animation.num_vertices());
-  uvbar.topRows(3) = u.animation.rest.transpose();
-  uvbar.row(3).setOnes();
+  const Eigen::MatrixXd uvbar = homogeneous_rest(u.animation);
   EXPECT_EQ(detail::blend_coordinates(uvbar, u.animation.poses, 6).fewer_bones, 2);
   // But 4 bones in those 5 poses fill all 15 rows: nothing tells them from 6 handles.
   EXPECT_EQ(detail::blend_coordinates(vbar, s.animation.poses.topRows(15), 6).fewer_bones, 0);
@@ -329,9 +328,7 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   const SyntheticAnimation t = make_synthetic_animation(noisy);
   Eigen::MatrixXd twice(30, t.animation.num_vertices());
   twice << t.animation.poses, t.animation.poses;
-  Eigen::MatrixXd tvbar(4, t.animation.num_vertices());
-  tvbar.topRows(3) = t.animation.rest.transpose();
-  tvbar.row(3).setOnes();
+  const Eigen::MatrixXd tvbar = homogeneous_rest(t.animation);
   EXPECT_EQ(detail::blend_coordinates(tvbar, twice, 6).fewer_bones, 0);
 
   // A bone that never moves: its zero translation leaves the poses 15 of the 16 dimensions, so neither the 4-bone
