@@ -259,12 +259,14 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         if (blend.fewer_bones > 0 && !stop) {
           const Eigen::MatrixXd flat =
               fewer_bones_flat(vbar, animation.poses, homogeneous_row, blend.fewer_bones, best.state.flat);
-          State s = flat.size() > 0 ? solver.evaluate(flat, weighted) : State();
-          if (flat.size() > 0 && e_rms(s.error) < kExactStart) {
-            try_start(std::move(s), 0.0, "blend",
-                      "start from the trajectories' blend structure (" + std::to_string(blend.fewer_bones) +
-                          " bones" + note + ")");
-            tried = true;
+          if (flat.size() > 0) {
+            State s = solver.evaluate(flat, weighted);
+            if (e_rms(s.error) < kExactStart) {
+              try_start(std::move(s), 0.0, "blend",
+                        "start from the trajectories' blend structure (" + std::to_string(blend.fewer_bones) +
+                            " bones" + note + ")");
+              tried = true;
+            }
           }
         }
         return tried;

@@ -140,8 +140,8 @@ BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Mat
   {
     // Rank k < 4H: an exact rig with these trajectories has at least ⌈k/4⌉ bones. Reported where that is fewer than
     // H, where the rows tell that many bones' columns apart, and where identical rows (identical poses) do not
-    // explain the missing dimensions (exactly identical ones only: near repeats, as horse-gallop's second half of
-    // poses, pass, and the caller's check of the start's error is what drops them).
+    // explain the missing dimensions. (Near repeats of poses, as horse-gallop's second half, leave no clear gap
+    // below; the caller also drops a start that is not nearly exact.)
     const double top = power.maxCoeff();
     const int rank = static_cast<int>((power.array() > kBoneSpanPower * top).count());
     const int bones = (rank + 3) / 4;
