@@ -136,7 +136,10 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
                                      : e_rms(refined.history.back());
     // The plain refinement cannot make the error worse; guard against rounding all the same.
     const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
-    if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) result.rig = std::move(refined.rig);
+    if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms)
+      result.rig = std::move(refined.rig);
+    else if (refine.solve_rest)
+      result.rig.rest = unit.rest;  // the rest positions it was fitted with: a rig of solve_rest carries its own
     relay(Progress{"refine", "rig refined: " + std::to_string(refined.iterations) + (refined.iterations == 1 ? " pass" : " passes"), refined.iterations,
                    refined_e_rms, result.seconds_refine, true});
   }

@@ -240,6 +240,34 @@ TEST(Refine, SyntheticRigidSparseRigIsRecovered) {
   expect_valid_weights(r.rig.weights);
 }
 
+TEST(Refine, PassesStopOnceTheFitIsExact) {
+  // Exact rigid rigs whose rigid start is already at E_RMS 3e-8–5e-8: the relative stop test alone kept the passes
+  // going at rounding level, 100 and 55 of them. They stop once the RMS distance is below 1e-9 of the diagonal
+  // (E_RMS 2e-6).
+  for (unsigned seed : {3u, 11u}) {
+    FitOptions o;
+    o.handles = 4;
+    o.refine.rigid = true;
+    const FitResult r = fit(tube(4, 0.0, 0.0, seed).animation, o);
+    EXPECT_LT(r.metrics.e_rms, 2e-6) << "seed " << seed;
+    EXPECT_LT(r.refine_iterations, 10) << "seed " << seed;
+  }
+}
+
+TEST(Refine, SolvingTheRestPoseOfAnExactRigKeepsItsRestPositions) {
+  // With solve_rest the rig carries its own rest positions, also where the refinement had nothing to improve and the
+  // fit kept Step 3's rig (here: no pass, the start is exact; Step 3's rig had none).
+  for (unsigned seed : {3u, 5u, 7u}) {
+    const Animation a = tube(3, 0.3, 0.0, seed).animation;
+    FitOptions o;
+    o.handles = 3;
+    o.refine.solve_rest = true;
+    const FitResult r = fit(a, o);
+    ASSERT_EQ(r.rig.rest.rows(), a.num_vertices()) << "seed " << seed;
+    EXPECT_LT((r.rig.rest - a.rest).cwiseAbs().maxCoeff(), 1e-6) << "seed " << seed;
+  }
+}
+
 TEST(Refine, FitReportsRigidTransformsInTheInputUnits) {
   // The fit works in normalised coordinates; mapping back must keep the rotations orthonormal.
   SyntheticAnimation s = tube(3, 0.0, 1e-3);
