@@ -33,8 +33,8 @@ void check_weights(const Eigen::MatrixXd& weights, int n) {
   }
 }
 
-/// Sweeps of `step` on the refiner until one gains less than `tolerance` of the objective or `most` have run (at
-/// least one). Every step is an exact block minimisation, so no sweep raises the objective. Returns the sweeps run.
+/// Sweeps of `step` on the refiner until one gains less than `tolerance` of the objective, the fit is exact
+/// (Refiner::exact) or `most` have run (at least one). Every step is an exact block minimisation, so no sweep raises the objective. Returns the sweeps run.
 template <class Step>
 int sweep(detail::Refiner& refiner, Step&& step, int most, double tolerance, const char* stage,
           const ProgressCallback& progress, bool& stopped) {
@@ -50,7 +50,7 @@ int sweep(detail::Refiner& refiner, Step&& step, int most, double tolerance, con
       stopped = true;
       break;
     }
-    if (!(current - next > tolerance * next)) break;
+    if (!(current - next > tolerance * next) || refiner.exact(next)) break;
     current = next;
   }
   return sweeps;

@@ -18,12 +18,6 @@ using detail::Refiner;
 /// Most Gauss–Newton steps for the rigid points of the flat (Refiner::rotations_in_span).
 constexpr int kSpanRounds = 50;
 
-/// A fit whose RMS distance per coordinate is below this fraction of the bounding-box diagonal (E_RMS 2e-6) is exact:
-/// no pass can improve it by anything a user sees (an OBJ file's 6 decimals, a float's 7 digits are coarser), so the
-/// passes stop there. Without it the relative stop test kept rigid refinements of exact rigs running all their
-/// passes at E_RMS 1e-8.
-constexpr double kExactDistance = 1e-9;
-
 void validate(const RefineOptions& options) {
   validate_declared(options);
   if (options.max_iterations > 0) return;
@@ -140,12 +134,11 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // measured on horse-gallop H=30 rigid K=4 after 50 limited passes: 1.165 against 1.172 without). Returns the passes
   // run.
   double step = 1.2;
-  const double exact = 3.0 * n * P * std::pow(kExactDistance * diagonal, 2);  // the squared error of kExactDistance
   auto run_passes = [&](int budget, std::vector<double>& history, bool extrapolate, const char* name, int first) {
     double current = objective;
     history.push_back(current);
     int passes = 0;
-    for (int it = 1; it <= budget && !stop && current > exact; ++it) {
+    for (int it = 1; it <= budget && !stop && !refiner->exact(current); ++it) {  // (none once the fit is exact)
       auto before = std::make_unique<Refiner>(*refiner);
       if (options.rigid)
         refiner->rigid_transforms();

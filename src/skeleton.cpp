@@ -517,7 +517,7 @@ SkeletonResult fit_skeleton(const Animation& animation, const Rig& rigid, const 
       result.stopped_early = true;
       break;
     }
-    if (!(current - next > refine.relative_tolerance * next)) break;
+    if (!(current - next > refine.relative_tolerance * next) || refiner.exact(next)) break;
     current = next;
   }
   return result;
@@ -544,7 +544,7 @@ Eigen::MatrixXd skeleton_transforms(const Animation& animation, const Rig& start
     ++run;
     refiner.set_transforms(transforms);
     const double next = refiner.squared_error();
-    if (!(error - next > tolerance * next)) break;
+    if (!(error - next > tolerance * next) || refiner.exact(next)) break;
     error = next;
   }
   if (sweeps) *sweeps = run;

@@ -255,8 +255,8 @@ TEST(Refine, PassesStopOnceTheFitIsExact) {
 }
 
 TEST(Refine, SolvingTheRestPoseOfAnExactRigKeepsItsRestPositions) {
-  // With solve_rest the rig carries its own rest positions, also where the refinement had nothing to improve and the
-  // fit kept Step 3's rig (here: no pass, the start is exact; Step 3's rig had none).
+  // With solve_rest the rig carries its own rest positions, also where the refinement had nothing to improve (here no
+  // pass runs: the start is exact) and the fit may keep Step 3's rig, which has none (it did on the old code).
   for (unsigned seed : {3u, 5u, 7u}) {
     const Animation a = tube(3, 0.3, 0.0, seed).animation;
     FitOptions o;

@@ -26,9 +26,11 @@ namespace hyperskin {
 struct RefineOptions {
   /// Most passes (with max_influences: both phases together). 0 = no refinement (then max_influences, rigid,
   /// smoothness and solve_rest must be off). The dense affine refinement stops after a pass or two (Step 3 is already
-  /// close to its fixed point); the rigid one uses them all.
+  /// close to its fixed point); the rigid one mostly uses them all.
   int max_iterations = 100;
-  /// Stop when a pass lowers the objective by less than this fraction of itself.
+  /// Stop when a pass lowers the objective by less than this fraction of itself. The passes also stop (or do not
+  /// start) once the objective is that of an exact fit: an RMS distance per coordinate below 1e-9 of the rest pose's
+  /// bounding-box diagonal (E_RMS 2e-6).
   double relative_tolerance = 1e-3;
   /// K: at most K non-zero weights per vertex (engines take 4 or 8). 0, or K ≥ H, = no limit. The first
   /// max_iterations / 2 passes (or fewer, if they converge) run without the limit, to place the handles (a limit from

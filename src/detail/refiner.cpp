@@ -17,6 +17,11 @@
 
 namespace hyperskin::detail {
 
+/// A fit whose RMS distance per coordinate is below this fraction of the bounding-box diagonal (E_RMS 2e-6) is exact
+/// (Refiner::exact): an OBJ file's 6 decimals and a float's 7 digits are coarser. Without it the relative stop tests
+/// kept rigid refinements of exact rigs running all their passes at E_RMS 1e-8.
+constexpr double kExactDistance = 1e-9;
+
 Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptions& options)
     : poses_(animation.poses),
       n_(animation.num_vertices()),
@@ -30,6 +35,7 @@ Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptio
   vbar_.topRows(3) = rest.transpose();
   vbar_.row(3).setOnes();
   diagonal_ = bounding_box_diagonal(animation.rest);
+  exact_objective_ = 3.0 * n_ * P_ * std::pow(kExactDistance * diagonal_, 2);
   // λ = 1: a unit weight jump across one edge costs an E_RMS of 1 at one vertex, 3P · (diag/2000)².
   smooth_ = options.smoothness * 3.0 * P_ * diagonal_ * diagonal_ / 4e6;
   if (smooth_ > 0) {

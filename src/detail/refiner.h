@@ -39,6 +39,9 @@ class Refiner {
   double objective() const { return squared_error() + smoothness_term(); }
   /// E_RMS of the reconstruction (metrics.h), with the animation's rest diagonal.
   double e_rms() const;
+  /// Whether an objective is that of an exact fit: an RMS distance per coordinate below kExactDistance of the rest
+  /// diagonal (refiner.cpp), where no pass can improve anything a user sees. The pass loops stop there.
+  bool exact(double objective) const { return objective <= exact_objective_; }
 
   /// Transforms given the weights: the exact affine least squares.
   void affine_transforms();
@@ -91,6 +94,7 @@ class Refiner {
   Eigen::MatrixXd coords_;      // H by N: the weights, one column per vertex
   Eigen::MatrixXd vbar_;        // 4 by N homogeneous rest positions
   Eigen::MatrixXd dense_;       // H by N: with a limit K, each vertex's last unconstrained weights (else empty)
+  double exact_objective_ = 0;  // see exact()
   double diagonal_ = 0;  // of the animation's rest pose, for E_RMS
   double smooth_ = 0;    // λ_s in the objective's units
   Graph graph_;
