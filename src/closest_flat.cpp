@@ -59,14 +59,18 @@ class Iteration {
 /// exact rig of them exactly, but from the other starts Step 2 converged to flats that do not hold the bones, and the
 /// rigid refinement then missed them (57 of 90 fits of exact rigs of 5 kinds with 1 or 3 handles more than bones
 /// above E_RMS 1e-3, none from this start). Empty where the bones' blend structure gives no coordinates.
+/// `bones_flat` becomes the bones' own flat (12P by bones, before the widening), or empty.
 Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, bool homogeneous_row,
-                                 int bones, const Eigen::MatrixXd& widening) {
+                                 int bones, const Eigen::MatrixXd& widening, Eigen::MatrixXd& bones_flat) {
+  bones_flat.resize(0, 0);
   const int handles = static_cast<int>(widening.cols());
   if (bones >= handles) return {};
   const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, poses, bones, homogeneous_row).coords;
   if (coords.size() == 0) return {};
+  bones_flat = detail::solve_transforms(vbar, poses, coords, Eigen::VectorXd());
+  if (!bones_flat.allFinite()) bones_flat.resize(0, 0);
   Eigen::MatrixXd flat(widening.rows(), handles);
-  flat.leftCols(bones) = detail::solve_transforms(vbar, poses, coords, Eigen::VectorXd());
+  flat.leftCols(bones) = bones_flat;
   flat.rightCols(handles - bones) = widening.leftCols(handles - bones);
   FlatSolver::normalize(flat);
   if (!flat.allFinite()) return {};
@@ -79,6 +83,7 @@ struct Start {
   double fraction = 0;        // the start fraction used
   int coarse_iterations = 0;  // iterations run on the coarse level, if any
   std::string kind;           // ClosestFlatResult::start
+  Eigen::MatrixXd bones_flat;  // the flat of fewer bones than handles that fits (see ClosestFlatResult::fewer_bones)
 };
 
 }  // namespace
@@ -183,7 +188,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     };
     const ClosestFlatResult coarse =
         closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress);
-    Start start{{}, coarse.start_fraction, coarse.iterations, coarse.start};
+    Start start{{}, coarse.start_fraction, coarse.iterations, coarse.start, coarse.bones_flat};
     Eigen::MatrixXd flat = coarse.flat;
     if (!flat.allFinite()) {  // a safety net: start from the PCA of the coarse vertices' transforms instead
       const int known = static_cast<int>(sub_errors.size());
@@ -208,6 +213,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
     const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
     Start best;
+    Eigen::MatrixXd fewer_bones_fit;  // the bones' own flat, where the start of fewer bones was tried
     // A start is kept if it is the best after the trial iterations.
     auto try_start = [&](State s, double fraction, const char* kind, const std::string& name) {
       Iteration iterate(solver, options);
@@ -257,11 +263,13 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
           }
         }
         if (blend.fewer_bones > 0 && !stop) {
-          const Eigen::MatrixXd flat =
-              fewer_bones_flat(vbar, animation.poses, homogeneous_row, blend.fewer_bones, best.state.flat);
+          Eigen::MatrixXd bones_flat;
+          const Eigen::MatrixXd flat = fewer_bones_flat(vbar, animation.poses, homogeneous_row, blend.fewer_bones,
+                                                        best.state.flat, bones_flat);
           if (flat.size() > 0) {
             State s = solver.evaluate(flat, weighted);
             if (e_rms(s.error) < kExactStart) {
+              fewer_bones_fit = std::move(bones_flat);
               try_start(std::move(s), 0.0, "blend",
                         "start from the trajectories' blend structure (" + std::to_string(blend.fewer_bones) +
                             " bones" + note + ")");
@@ -276,6 +284,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // trajectories with the homogeneous row appended (detail/flat_start.h) hold all 4.
       if (!stop && !blend_starts(false) && rank_deficient && !stop) blend_starts(true);
     }
+    best.bones_flat = std::move(fewer_bones_fit);
     return best;
   };
   Start start = picked.empty() ? pca_start() : coarse_start();
@@ -283,6 +292,16 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   result.start_fraction = start.fraction;
   result.start = std::move(start.kind);
   result.coarse_iterations = start.coarse_iterations;
+  // Where fewer bones than handles fitted the level the starts ran on: the bones' flat on these vertices.
+  if (start.bones_flat.size() > 0 && !stop) {
+    const int bones = static_cast<int>(start.bones_flat.cols());
+    const double squared = FlatSolver(animation, bones).evaluate(start.bones_flat, false).error;
+    if (e_rms(squared) < kExactStart) {
+      result.fewer_bones = bones;
+      result.fewer_bones_e_rms = e_rms(squared);
+      result.bones_flat = std::move(start.bones_flat);
+    }
+  }
 
   // The main iteration, until the objective stalls over a window of iterations. The flat kept is the one with the
   // lowest plain error seen (the weighted objective can fall while the plain error rises).

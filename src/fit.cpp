@@ -97,6 +97,14 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   auto e_rms = [&](double squared) { return e_rms_from_squared_error(squared, n, P, 1.0); };  // unit diagonal
   for (double h : step2.history) result.flat_history.push_back(e_rms(h));
   result.flat_e_rms = e_rms(step2.squared_error);
+  if (step2.fewer_bones > 0) {
+    result.fewer_handles = step2.fewer_bones;
+    result.warnings.push_back(
+        "fewer handles would do: " + std::to_string(step2.fewer_bones) + " reproduce this animation to E_RMS " +
+        short_number(step2.fewer_bones_e_rms) + " (its vertex trajectories span no more dimensions than a skin of " +
+        std::to_string(step2.fewer_bones) + " bones), against the " + std::to_string(H) + " asked for");
+  }
+  step2.bones_flat = Eigen::MatrixXd();
   relay(Progress{"closest_flat",
                  "flat fitted: " + std::to_string(step2.iterations) + " iterations" +
                      (step2.coarse_iterations > 0 ? " (after " + std::to_string(step2.coarse_iterations) + " coarse)"

@@ -458,6 +458,33 @@ TEST(ExactRig, MoreHandlesThanBones) {
   EXPECT_LT(exact_fit_error(rounded, 7, true), 1e-3) << "three pieces rounded to 6 decimals, 7 handles, rigid";
 }
 
+// With more handles than an exact rig's bones the fit says that fewer would do (the count the trajectories show,
+// checked by fitting that many affine handles to every vertex); with the true count, or where noise fills the
+// trajectories' dimensions, it says nothing.
+TEST(ExactRig, TheFitSaysWhenFewerHandlesWouldDo) {
+  const Animation pieces =
+      side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)});
+  auto fit_with = [](const Animation& a, int handles) {
+    FitOptions fo;
+    fo.handles = handles;
+    fo.refine.max_iterations = 0;  // (the hint comes from Step 2)
+    return fit(a, fo);
+  };
+  const FitResult more = fit_with(pieces, 7);
+  EXPECT_EQ(more.fewer_handles, 4);
+  EXPECT_TRUE(std::any_of(more.warnings.begin(), more.warnings.end(), [](const std::string& w) {
+    return w.find("fewer handles would do: 4 reproduce") != std::string::npos;
+  }));
+  EXPECT_EQ(fit_with(pieces, 4).fewer_handles, 0);
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 30;
+  so.affine = 0.0;
+  so.noise = 1e-3;
+  so.seed = 31;
+  EXPECT_EQ(fit_with(make_synthetic_animation(so).animation, 7).fewer_handles, 0);
+}
+
 // A bone that never moves (a root that stays put) has a zero translation in every pose, so its 4 transform columns
 // span only 3 dimensions of the trajectories, too few for the bones' blend structure; the trajectories with the
 // homogeneous row appended hold all 4. Before: with 2 handles more than the 3, 4 or 6 bones, 36 of 36 rigid fits of

@@ -82,6 +82,13 @@ struct ClosestFlatResult {
   /// The start that won: "pca" (of Step 1's transforms), "rigid_clusters" (rigid motions of clusters of the
   /// trajectories) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
   std::string start;
+  /// Where the trajectories show fewer bones B than handles (an exact skin of B bones spans 4B of their dimensions;
+  /// detail::blend_coordinates) and the flat of B affine handles found from them fits every vertex to E_RMS below
+  /// 1e-3: B, that flat's E_RMS, and the flat (12P by B, not normalised; kept for the coarse level's caller). Else
+  /// 0, 0 and empty. Any rig of more handles fits such an animation as well: fewer handles would do.
+  int fewer_bones = 0;
+  double fewer_bones_e_rms = 0;
+  Eigen::MatrixXd bones_flat;
   std::vector<double> history;  ///< unweighted squared error after each iteration
   bool stopped_early = false;   ///< the progress callback asked to stop
 };
