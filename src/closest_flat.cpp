@@ -68,7 +68,10 @@ Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::Matri
   const Eigen::MatrixXd coords = detail::blend_coordinates(vbar, poses, bones, homogeneous_row).coords;
   if (coords.size() == 0) return {};
   bones_flat = detail::solve_transforms(vbar, poses, coords, Eigen::VectorXd());
-  if (!bones_flat.allFinite()) bones_flat.resize(0, 0);
+  if (!bones_flat.allFinite()) {
+    bones_flat.resize(0, 0);
+    return {};
+  }
   Eigen::MatrixXd flat(widening.rows(), handles);
   flat.leftCols(bones) = bones_flat;
   flat.rightCols(handles - bones) = widening.leftCols(handles - bones);
@@ -219,7 +222,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       Iteration iterate(solver, options);
       for (int it = 0; it < trials; ++it) s = iterate(s);
       report(name, -1, s.error);
-      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind};
+      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind, {}};
     };
     for (double fraction : fractions) {
       if (stop && best.state.flat.size() > 0) break;

@@ -99,10 +99,15 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   result.flat_e_rms = e_rms(step2.squared_error);
   if (step2.fewer_bones > 0) {
     result.fewer_handles = step2.fewer_bones;
+    result.fewer_handles_e_rms = step2.fewer_bones_e_rms;
+    // Any simplex around the points of that flat reproduces it with weights ≥ 0 summing to 1, so a dense affine fit
+    // of B handles reaches its error; rigid bones and an influence limit are not checked.
+    const bool constrained = options.refine.rigid || options.refine.max_influences > 0 || options.refine.smoothness > 0;
     result.warnings.push_back(
-        "fewer handles would do: " + std::to_string(step2.fewer_bones) + " reproduce this animation to E_RMS " +
+        "fewer handles may do: " + std::to_string(step2.fewer_bones) + " affine handles fit this animation to E_RMS " +
         short_number(step2.fewer_bones_e_rms) + " (its vertex trajectories span no more dimensions than a skin of " +
-        std::to_string(step2.fewer_bones) + " bones), against the " + std::to_string(H) + " asked for");
+        std::to_string(step2.fewer_bones) + " bones), where " + std::to_string(H) + " were fitted" +
+        (constrained ? " (with dense weights; not checked for rigid bones, an influence limit or smoothness)" : ""));
   }
   step2.bones_flat = Eigen::MatrixXd();
   relay(Progress{"closest_flat",

@@ -464,25 +464,38 @@ TEST(ExactRig, MoreHandlesThanBones) {
 TEST(ExactRig, TheFitSaysWhenFewerHandlesWouldDo) {
   const Animation pieces =
       side_by_side({rigid_tube(2, 60, 21, 10), rigid_tube(1, 60, 22, 10), rigid_tube(1, 60, 23, 10)});
-  auto fit_with = [](const Animation& a, int handles) {
+  auto fit_with = [](const Animation& a, int handles, int coarse = 2000) {
     FitOptions fo;
     fo.handles = handles;
     fo.refine.max_iterations = 0;  // (the hint comes from Step 2)
+    fo.closest_flat.subsample_vertices = coarse;
     return fit(a, fo);
+  };
+  auto says = [](const FitResult& r) {
+    return std::any_of(r.warnings.begin(), r.warnings.end(), [](const std::string& w) {
+      return w.find("fewer handles may do: 4 affine handles fit this animation") != std::string::npos;
+    });
   };
   const FitResult more = fit_with(pieces, 7);
   EXPECT_EQ(more.fewer_handles, 4);
-  EXPECT_TRUE(std::any_of(more.warnings.begin(), more.warnings.end(), [](const std::string& w) {
-    return w.find("fewer handles would do: 4 reproduce") != std::string::npos;
-  }));
-  EXPECT_EQ(fit_with(pieces, 4).fewer_handles, 0);
+  EXPECT_LT(more.fewer_handles_e_rms, 1e-3);
+  EXPECT_TRUE(says(more));
+  // The same from a coarse level of 150 of the 480 vertices, checked on all of them.
+  const FitResult coarse = fit_with(pieces, 7, 150);
+  ASSERT_FALSE(coarse_vertices(pieces.num_vertices(), pieces.num_poses(), 150, 7).empty());
+  EXPECT_EQ(coarse.fewer_handles, 4);
+  const FitResult exact = fit_with(pieces, 4);
+  EXPECT_EQ(exact.fewer_handles, 0);
+  EXPECT_FALSE(says(exact));
   SyntheticOptions so;
   so.handles = 4;
   so.poses = 30;
   so.affine = 0.0;
   so.noise = 1e-3;
   so.seed = 31;
-  EXPECT_EQ(fit_with(make_synthetic_animation(so).animation, 7).fewer_handles, 0);
+  const FitResult noisy = fit_with(make_synthetic_animation(so).animation, 7);
+  EXPECT_EQ(noisy.fewer_handles, 0);
+  EXPECT_FALSE(says(noisy));
 }
 
 // A bone that never moves (a root that stays put) has a zero translation in every pose, so its 4 transform columns

@@ -85,7 +85,8 @@ struct ClosestFlatResult {
   /// Where the trajectories show fewer bones B than handles (an exact skin of B bones spans 4B of their dimensions;
   /// detail::blend_coordinates) and the flat of B affine handles found from them fits every vertex to E_RMS below
   /// 1e-3: B, that flat's E_RMS, and the flat (12P by B, not normalised; kept for the coarse level's caller). Else
-  /// 0, 0 and empty. Any rig of more handles fits such an animation as well: fewer handles would do.
+  /// 0, 0 and empty. A dense fit of B handles reaches that error (any simplex around the flat's points does): fewer
+  /// handles may do.
   int fewer_bones = 0;
   double fewer_bones_e_rms = 0;
   Eigen::MatrixXd bones_flat;

@@ -107,10 +107,12 @@ struct FitResult {
   std::vector<double> joint_drift;
   int skeleton_passes = 0;
   double seconds_skeleton = 0;
-  /// Where fewer handles B than asked for reproduce the animation as well (its trajectories span only the 4B
-  /// dimensions of an exact skin of B bones, and B affine handles fitted to them reach E_RMS below 1e-3 on every
-  /// vertex: ClosestFlatResult::fewer_bones): B, with a warning that says so; else 0.
+  /// Where fewer handles B than fitted may do (the trajectories span no more dimensions than an exact skin of B
+  /// bones, and B affine handles fitted to them reach E_RMS below 1e-3 on every vertex: ClosestFlatResult::fewer_bones;
+  /// a dense affine fit of B handles reaches that error, rigid bones and influence limits are not checked): B, and
+  /// that E_RMS, with a warning that says so; else 0.
   int fewer_handles = 0;
+  double fewer_handles_e_rms = 0;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };

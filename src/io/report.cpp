@@ -96,7 +96,6 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
         {"coarse_iterations", result.flat_coarse_iterations},
         {"start_fraction_used", result.start_fraction},
         {"start_used", result.start},
-        {"fewer_handles", result.fewer_handles},
         {"e_rms", result.flat_e_rms},
         {"e_rms_history", result.flat_history}}},
       {"simplex", {{"sweeps", result.simplex_sweeps}}},
@@ -110,6 +109,9 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
       {"stopped_early", result.stopped_early},
       {"warnings", result.warnings},
       {"metrics", metrics_object(result.metrics, rig, n, P)}};
+  if (result.fewer_handles > 0)  // (only where it applies, as handle_search and skeleton)
+    report["closest_flat"]["fewer_handles"] = {{"handles", result.fewer_handles},
+                                               {"e_rms", result.fewer_handles_e_rms}};
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
   if (run.target_error > 0) {
     json steps = json::array();
