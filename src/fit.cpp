@@ -101,7 +101,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
     result.fewer_handles = step2.fewer_bones;
     result.fewer_handles_e_rms = step2.fewer_bones_e_rms;
     // Any simplex around the points of that flat reproduces it with weights ≥ 0 summing to 1, so a dense affine fit
-    // of B handles reaches its error; rigid bones and an influence limit are not checked.
+    // of B handles reaches its error; rigid bones, an influence limit and smoothness are not checked.
     const bool constrained = options.refine.rigid || options.refine.max_influences > 0 || options.refine.smoothness > 0;
     result.warnings.push_back(
         "fewer handles may do: " + std::to_string(step2.fewer_bones) + " affine handles fit this animation to E_RMS " +
