@@ -37,9 +37,78 @@ std::string short_number(double v) {
   return text;
 }
 
-}  // namespace
+/// A fit at or below this E_RMS is exact (the performance issue's measure: an animation that is linear blend skinning
+/// with at most H bones is fitted below it).
+constexpr double kExactERms = 1e-3;
+/// A flat at or below this E_RMS is near an exact rig: where the rig is above kExactERms the fit then looks for one
+/// with fewer handles (retry_with_fewer_handles). Never so on the shared animations, whose flats are at 0.04–2.
+constexpr double kNearlyExactERms = 1e-2;
 
-FitResult fit(const Animation& animation, const FitOptions& options, const ProgressCallback& progress) {
+FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
+                        bool retry_exact);
+
+/// Where a fit of H handles comes near an exact rig but misses it: an animation that is linear blend skinning of B < H
+/// bones, with poses too few to show the bone count (4B > 3P; else Step 2's blend start with the count finds it).
+/// Any flat that holds the bones' flat then fits, and Step 2 can end on one that does not hold the bones, or crawl
+/// with the extra handles: the rigid refinement's starts then miss the bones (the cylinder's 4 rigid bones with 5, 6
+/// or 8 handles: E_RMS 0.006–0.009), and dense fits of synthetic 4-pose rigs ended at 1.1e-3–2.8e-3. The flats of
+/// fewer handles are exact from B on and not below (Steps 1 and 2 only, doubling from 1 handle, then bisection, so
+/// that a miss costs about one Step 2 of H/2 handles); the fit of B handles with the same options, and H − B copies
+/// of its bones that no vertex uses, replaces `result.rig` where it is better.
+/// @param[in] unit       the animation in the fit's normalised coordinates
+/// @param[in] rig_e_rms  the E_RMS of result.rig
+void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, int H, double rig_e_rms,
+                              const ProgressCallback& relay, FitResult& result) {
+  const int n = unit.num_vertices(), P = unit.num_poses();
+  bool stop = false;
+  auto with = [&](int handles) {  // the events of a fit of fewer handles, named so
+    return [&relay, &stop, handles](const Progress& event) {
+      Progress e = event;
+      e.message = "(exact rig? " + std::to_string(handles) + " handles) " + event.message;
+      if (!relay(e)) stop = true;
+      return !stop;
+    };
+  };
+  auto flat_is_exact = [&](int handles) {
+    const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
+    VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
+    const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
+                                                     options.closest_flat, with(handles));
+    return !stop && e_rms_from_squared_error(step2.squared_error, n, P, 1.0) <= kExactERms;
+  };
+  int lo = 0, hi = 1;  // the flat of lo handles is not exact (0: none tried); then hi's is
+  while (!flat_is_exact(hi)) {
+    if (stop || hi == H - 1) return;
+    lo = hi;
+    hi = std::min(2 * hi, H - 1);
+  }
+  while (hi - lo > 1 && !stop) {
+    const int mid = lo + (hi - lo) / 2;
+    (flat_is_exact(mid) ? hi : lo) = mid;
+  }
+  if (stop) return;
+  const int B = hi;
+  FitOptions fewer = options;
+  fewer.handles = B;
+  FitResult bones = fit_animation(unit, fewer, with(B), false);
+  if (bones.stopped_early || !(bones.metrics.e_rms < rig_e_rms)) return;
+  Rig padded;
+  padded.weights = Eigen::MatrixXd::Zero(n, H);
+  padded.weights.leftCols(B) = bones.rig.weights;
+  padded.transforms.resize(12 * P, H);
+  for (int j = 0; j < H; ++j) padded.transforms.col(j) = bones.rig.transforms.col(j % B);
+  padded.rest = bones.rig.rest;
+  result.rig = std::move(padded);
+  result.exact_handles = B;
+  result.warnings.push_back("the fit of " + std::to_string(H) + " handles stopped at E_RMS " + short_number(rig_e_rms) +
+                            ", but " + std::to_string(B) + " affine handles fit this animation exactly and the fit of " +
+                            std::to_string(B) + " handles reaches E_RMS " + short_number(bones.metrics.e_rms) +
+                            ": kept that, with " + std::to_string(H - B) + (H - B == 1 ? " more handle" : " more handles") +
+                            " (copies of its bones) that no vertex uses");
+}
+
+FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
+                        bool retry_exact) {
   validate(options);
   detail::check_animation(animation);
   const int n = animation.num_vertices(), P = animation.num_poses();
@@ -135,6 +204,7 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
                  result.unrefined_metrics.e_rms, result.seconds_simplex, true});
 
   const RefineOptions& refine = options.refine;
+  double rig_e_rms = result.unrefined_metrics.e_rms;  // of result.rig
   if (refine.max_iterations > 0 && !stop) {
     t = std::chrono::steady_clock::now();
     RefineResult refined = refine_rig(unit, result.rig, refine, relay);
@@ -149,12 +219,22 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
                                      : e_rms(refined.history.back());
     // The plain refinement cannot make the error worse; guard against rounding all the same.
     const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
-    if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms)
+    if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) {
       result.rig = std::move(refined.rig);
-    else if (refine.solve_rest)
+      rig_e_rms = refined_e_rms;
+    } else if (refine.solve_rest) {
       result.rig.rest = unit.rest;  // the rest positions it was fitted with: a rig of solve_rest carries its own
+    }
     relay(Progress{"refine", "rig refined: " + std::to_string(refined.iterations) + (refined.iterations == 1 ? " pass" : " passes"), refined.iterations,
                    refined_e_rms, result.seconds_refine, true});
+  }
+  // Near an exact rig but not on it (retry_with_fewer_handles): not with smoothness, which is not exact by design,
+  // nor for a skeleton, which would join the copies.
+  if (retry_exact && refine.smoothness == 0 && !options.skeleton.skeleton && !stop && H > 2 &&
+      result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
+    t = std::chrono::steady_clock::now();
+    retry_with_fewer_handles(unit, options, H, rig_e_rms, relay, result);
+    result.seconds_refine += seconds_since(t);
   }
   if (options.skeleton.skeleton && !stop) {
     t = std::chrono::steady_clock::now();
@@ -184,6 +264,12 @@ FitResult fit(const Animation& animation, const FitOptions& options, const Progr
   }
   result.metrics = compare_to_rig(animation.rest, animation.poses, result.rig);
   return result;
+}
+
+}  // namespace
+
+FitResult fit(const Animation& animation, const FitOptions& options, const ProgressCallback& progress) {
+  return fit_animation(animation, options, progress, true);
 }
 
 FitResult fit_to_error(const Animation& animation, const FitOptions& options, double target, int max_handles,

@@ -458,6 +458,68 @@ TEST(ExactRig, MoreHandlesThanBones) {
   EXPECT_LT(exact_fit_error(rounded, 7, true), 1e-3) << "three pieces rounded to 6 decimals, 7 handles, rigid";
 }
 
+// Exact rigs with more handles than bones whose poses are too few to show the bone count (4 poses: 12 rows of
+// trajectories, fewer than 4 dimensions per bone). Step 2's flat then fits without holding the bones, or crawls with
+// the extra handles, and before the retry with fewer handles (fit.cpp: retry_with_fewer_handles) every rigid fit
+// below missed (E_RMS 0.03–0.19 on 24 such rigs of 3 and 4 bones with 1, 2 and 4 handles more; the cylinder's with
+// 5, 6 and 8 handles 0.006–0.009) and 5 of the 24 dense fits too (1.1e-3–2.8e-3); all 48 pass with it.
+TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
+  auto run = [](const Animation& a, int handles, bool rigid) {
+    FitOptions fo;
+    fo.handles = handles;
+    fo.refine.rigid = rigid;
+    FitResult r = fit(a, fo);
+    expect_valid_weights(r.rig.weights);
+    EXPECT_EQ(r.rig.weights.cols(), handles);
+    EXPECT_EQ(r.rig.transforms.cols(), handles);
+    return r;
+  };
+  auto says = [](const FitResult& r, int bones) {
+    return std::any_of(r.warnings.begin(), r.warnings.end(), [&](const std::string& w) {
+      return w.find(std::to_string(bones) + " affine handles fit this animation exactly") != std::string::npos;
+    });
+  };
+  for (const auto& [bones, seed, handles] : {std::tuple{3, 601u, 4}, std::tuple{3, 603u, 7}, std::tuple{4, 601u, 6},
+                                            std::tuple{4, 602u, 8}}) {
+    const Animation a = rigid_tube(bones, 4, seed, 24).animation;
+    const std::string name = std::to_string(bones) + " bones, seed " + std::to_string(seed) + ", " +
+                             std::to_string(handles) + " handles";
+    const FitResult rigid = run(a, handles, true);
+    EXPECT_LT(rigid.metrics.e_rms, 1e-3) << name << ", rigid";
+    EXPECT_EQ(rigid.exact_handles, bones) << name << ", rigid";
+    EXPECT_TRUE(says(rigid, bones)) << name << ", rigid";
+    // The handles past the bones: copies that no vertex uses.
+    EXPECT_EQ(rigid.rig.weights.rightCols(handles - bones).cwiseAbs().maxCoeff(), 0.0) << name;
+    EXPECT_LT(run(a, handles, false).metrics.e_rms, 1e-3) << name;
+  }
+  // Dense fits that Step 2 left above 1e-3 (1.6e-3 and 2.4e-3 before).
+  EXPECT_LT(run(rigid_tube(3, 4, 603, 24).animation, 5, false).metrics.e_rms, 1e-3);
+  EXPECT_LT(run(rigid_tube(4, 4, 602, 24).animation, 6, false).metrics.e_rms, 1e-3);
+  // With the true count nothing is retried, nor where the animation is not near a skin (noise).
+  EXPECT_EQ(run(rigid_tube(4, 4, 601, 24).animation, 4, true).exact_handles, 0);
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 4;
+  so.affine = 0.0;
+  so.noise = 1e-2;
+  so.seed = 601;
+  const FitResult noisy = run(make_synthetic_animation(so).animation, 6, true);
+  EXPECT_EQ(noisy.exact_handles, 0);
+  EXPECT_FALSE(says(noisy, 4));
+}
+
+TEST(Fit, CylinderDatasetWithMoreHandlesThanBones) {
+  const std::string dir = std::string(HYPERSKIN_DATA_DIR) + "/cylinder";
+  if (!std::filesystem::exists(dir + "/rest.obj")) GTEST_SKIP() << "no " << dir;
+  const Animation a = io::read_obj_animation(dir + "/rest.obj", {dir + "/poses"});
+  FitOptions fo;
+  fo.handles = 6;
+  fo.refine.rigid = true;
+  const FitResult r = fit(a, fo);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);  // 0.0094 before the retry with fewer handles, 5.2e-5 with it
+  EXPECT_EQ(r.exact_handles, 4);
+}
+
 // With more handles than an exact rig's bones the fit says that fewer would do (the count the trajectories show,
 // checked by fitting that many affine handles to every vertex); with the true count, or where noise fills the
 // trajectories' dimensions, it says nothing.

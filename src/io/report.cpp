@@ -112,6 +112,7 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
   if (result.fewer_handles > 0)  // (only where it applies, as handle_search and skeleton)
     report["closest_flat"]["fewer_handles"] = {{"handles", result.fewer_handles},
                                                {"e_rms", result.fewer_handles_e_rms}};
+  if (result.exact_handles > 0) report["refine"]["exact_handles"] = result.exact_handles;  // (only where it applies)
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
   if (run.target_error > 0) {
     json steps = json::array();
