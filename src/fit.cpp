@@ -41,27 +41,30 @@ std::string short_number(double v) {
 /// with at most H bones is fitted below it).
 constexpr double kExactERms = 1e-3;
 /// A flat at or below this E_RMS is near an exact rig: where the rig is above kExactERms the fit then looks for one
-/// with fewer handles (retry_with_fewer_handles). Never so on the shared animations, whose flats are at 0.04–2.
+/// with fewer handles (retry_with_fewer_handles).
 constexpr double kNearlyExactERms = 1e-2;
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
 
-/// Where a fit of H handles comes near an exact rig but misses it: an animation that is linear blend skinning of B < H
-/// bones, with poses too few to show the bone count (4B > 3P; else Step 2's blend start with the count finds it).
-/// Any flat that holds the bones' flat then fits, and Step 2 can end on one that does not hold the bones, or crawl
-/// with the extra handles: the rigid refinement's starts then miss the bones (the cylinder's 4 rigid bones with 5, 6
-/// or 8 handles: E_RMS 0.006–0.009), and dense fits of synthetic 4-pose rigs ended at 1.1e-3–2.8e-3. The flats of
-/// fewer handles are exact from B on and not below (Steps 1 and 2 only, doubling from 1 handle, then bisection, so
-/// that a miss costs about one Step 2 of H/2 handles); the fit of B handles with the same options, and H − B copies
-/// of its bones that no vertex uses, replaces `result.rig` where it is better.
+/// A fit of H handles that came near an exact rig but missed it, retried with fewer handles: the fewest B < H whose
+/// Step-2 flat is within kNearlyExactERms (Steps 1 and 2 only, for 1, 2, 4, … handles up to H − 1, then bisection),
+/// then full fits of B and, where that is not exact, B + 1 handles with the same options. The best of them that is
+/// better than `rig_e_rms` replaces result.rig, padded with copies of its handles that no vertex uses, and sets
+/// result.exact_handles, with a warning.
 /// @param[in] unit       the animation in the fit's normalised coordinates
 /// @param[in] rig_e_rms  the E_RMS of result.rig
 void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, int H, double rig_e_rms,
                               const ProgressCallback& relay, FitResult& result) {
+  // Where the poses are too few to show the bone count (4B > 3P), any flat that holds the bones' flat fits, and Step 2
+  // can end on one that does not hold the bones, or crawl with the extra handles: the rigid starts then miss the bones
+  // (the cylinder's 4 rigid bones with 5, 6 or 8 handles: E_RMS 0.006–0.009), and dense fits end above 1e-3. A flat
+  // of fewer handles that still fits is the bones' own (or near it), and Step 2 is fast there. The fits of fewer
+  // handles are nearly exact from B on (B − 1 handles leave a bone out), but not always below 1e-3 past B (the crawl),
+  // hence the looser test for the search and the exact one for the fits.
   const int n = unit.num_vertices(), P = unit.num_poses();
   bool stop = false;
-  auto with = [&](int handles) {  // the events of a fit of fewer handles, named so
+  auto labelled = [&](int handles) {  // the events of a fit of fewer handles, named so
     return [&relay, &stop, handles](const Progress& event) {
       Progress e = event;
       e.message = "(exact rig? " + std::to_string(handles) + " handles) " + event.message;
@@ -69,42 +72,52 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
       return !stop;
     };
   };
-  auto flat_is_exact = [&](int handles) {
+  auto flat_fits = [&](int handles) {
     const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
     VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
     const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
-                                                     options.closest_flat, with(handles));
-    return !stop && e_rms_from_squared_error(step2.squared_error, n, P, 1.0) <= kExactERms;
+                                                     options.closest_flat, labelled(handles));
+    return !stop && e_rms_from_squared_error(step2.squared_error, n, P, 1.0) <= kNearlyExactERms;
   };
-  int lo = 0, hi = 1;  // the flat of lo handles is not exact (0: none tried); then hi's is
-  while (!flat_is_exact(hi)) {
+  int lo = 0, hi = 1;  // invariant once the doubling ends: lo's flat does not fit (0: none tried), hi's does
+  while (!flat_fits(hi)) {
     if (stop || hi == H - 1) return;
     lo = hi;
     hi = std::min(2 * hi, H - 1);
   }
   while (hi - lo > 1 && !stop) {
     const int mid = lo + (hi - lo) / 2;
-    (flat_is_exact(mid) ? hi : lo) = mid;
+    (flat_fits(mid) ? hi : lo) = mid;
   }
-  if (stop) return;
-  const int B = hi;
-  FitOptions fewer = options;
-  fewer.handles = B;
-  FitResult bones = fit_animation(unit, fewer, with(B), false);
-  if (bones.stopped_early || !(bones.metrics.e_rms < rig_e_rms)) return;
+  FitResult best;
+  int best_handles = 0;
+  for (int handles = hi; handles <= std::min(hi + 1, H - 1) && !stop; ++handles) {
+    FitOptions fewer = options;
+    fewer.handles = handles;
+    try {
+      FitResult r = fit_animation(unit, fewer, labelled(handles), false);
+      if (!r.stopped_early && r.metrics.e_rms < (best_handles > 0 ? best.metrics.e_rms : rig_e_rms))
+        best = std::move(r), best_handles = handles;
+    } catch (const Error&) {  // (the fit of H handles stands)
+    }
+    if (best_handles > 0 && best.metrics.e_rms <= kExactERms) break;
+  }
+  if (stop || best_handles == 0) return;
+  const int B = best_handles;
   Rig padded;
   padded.weights = Eigen::MatrixXd::Zero(n, H);
-  padded.weights.leftCols(B) = bones.rig.weights;
+  padded.weights.leftCols(B) = best.rig.weights;
   padded.transforms.resize(12 * P, H);
-  for (int j = 0; j < H; ++j) padded.transforms.col(j) = bones.rig.transforms.col(j % B);
-  padded.rest = bones.rig.rest;
+  for (int j = 0; j < H; ++j) padded.transforms.col(j) = best.rig.transforms.col(j % B);
+  padded.rest = best.rig.rest;
   result.rig = std::move(padded);
   result.exact_handles = B;
-  result.warnings.push_back("the fit of " + std::to_string(H) + " handles stopped at E_RMS " + short_number(rig_e_rms) +
-                            ", but " + std::to_string(B) + " affine handles fit this animation exactly and the fit of " +
-                            std::to_string(B) + " handles reaches E_RMS " + short_number(bones.metrics.e_rms) +
-                            ": kept that, with " + std::to_string(H - B) + (H - B == 1 ? " more handle" : " more handles") +
-                            " (copies of its bones) that no vertex uses");
+  result.warnings.push_back("the fit of " + std::to_string(H) + " handles stopped at E_RMS " +
+                            short_number(rig_e_rms) + ", but " + std::to_string(B) +
+                            " affine handles fit this animation nearly exactly and the fit of " + std::to_string(B) +
+                            " handles reaches E_RMS " + short_number(best.metrics.e_rms) + ": kept that, with " +
+                            std::to_string(H - B) + (H - B == 1 ? " more handle" : " more handles") +
+                            " (copies of its handles) that no vertex uses");
 }
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
@@ -228,10 +241,11 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
     relay(Progress{"refine", "rig refined: " + std::to_string(refined.iterations) + (refined.iterations == 1 ? " pass" : " passes"), refined.iterations,
                    refined_e_rms, result.seconds_refine, true});
   }
-  // Near an exact rig but not on it (retry_with_fewer_handles): not with smoothness, which is not exact by design,
-  // nor for a skeleton, which would join the copies.
-  if (retry_exact && refine.smoothness == 0 && !options.skeleton.skeleton && !stop && H > 2 &&
-      result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
+  // Near an exact rig but not on it (retry_with_fewer_handles), with fewer than 3P + 1 handles (those fit any
+  // animation exactly, so their flat says nothing). Not with smoothness or an influence limit, which need not be exact
+  // on an exact rig, nor for a skeleton, which would join the copies.
+  if (retry_exact && !stop && H > 2 && H < 3 * P + 1 && refine.smoothness == 0 && refine.max_influences == 0 &&
+      !options.skeleton.skeleton && result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
     t = std::chrono::steady_clock::now();
     retry_with_fewer_handles(unit, options, H, rig_e_rms, relay, result);
     result.seconds_refine += seconds_since(t);

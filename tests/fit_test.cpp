@@ -458,11 +458,13 @@ TEST(ExactRig, MoreHandlesThanBones) {
   EXPECT_LT(exact_fit_error(rounded, 7, true), 1e-3) << "three pieces rounded to 6 decimals, 7 handles, rigid";
 }
 
-// Exact rigs with more handles than bones whose poses are too few to show the bone count (4 poses: 12 rows of
+// Exact rigs with more handles than bones, most with poses too few to show the bone count (4 poses: 12 rows of
 // trajectories, fewer than 4 dimensions per bone). Step 2's flat then fits without holding the bones, or crawls with
-// the extra handles, and before the retry with fewer handles (fit.cpp: retry_with_fewer_handles) every rigid fit
-// below missed (E_RMS 0.03–0.19 on 24 such rigs of 3 and 4 bones with 1, 2 and 4 handles more; the cylinder's with
-// 5, 6 and 8 handles 0.006–0.009) and 5 of the 24 dense fits too (1.1e-3–2.8e-3); all 48 pass with it.
+// the extra handles. Before the retry with fewer handles (fit.cpp: retry_with_fewer_handles) every rigid fit of 24
+// such 4-pose rigs (3 and 4 bones, 1, 2 and 4 handles more) missed (E_RMS 0.03–0.19; the cylinder's with 5, 6 and 8
+// handles 0.006–0.009) and 5 of the 24 dense fits (1.1e-3–2.8e-3); all 48 pass with it. Over 192 fits of tubes with
+// 3, 5, 8 and 12 poses (2, 3, 5, 6 bones, 0, 1, 3 handles more, dense and rigid) 40 missed before and 4 after (one
+// 3-pose rig of 6 bones, whose flat of 6 handles stalls at 0.55).
 TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
   auto run = [](const Animation& a, int handles, bool rigid) {
     FitOptions fo;
@@ -476,14 +478,17 @@ TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
   };
   auto says = [](const FitResult& r, int bones) {
     return std::any_of(r.warnings.begin(), r.warnings.end(), [&](const std::string& w) {
-      return w.find(std::to_string(bones) + " affine handles fit this animation exactly") != std::string::npos;
+      return w.find(std::to_string(bones) + " affine handles fit this animation nearly exactly") != std::string::npos;
     });
   };
-  for (const auto& [bones, seed, handles] : {std::tuple{3, 601u, 4}, std::tuple{3, 603u, 7}, std::tuple{4, 601u, 6},
-                                            std::tuple{4, 602u, 8}}) {
-    const Animation a = rigid_tube(bones, 4, seed, 24).animation;
-    const std::string name = std::to_string(bones) + " bones, seed " + std::to_string(seed) + ", " +
-                             std::to_string(handles) + " handles";
+  // (poses, bones, seed, handles); the last two have poses enough to show the bone count, and their rigid fits
+  // missed all the same (0.025 and 0.008).
+  for (const auto& [poses, bones, seed, handles] :
+       {std::tuple{4, 3, 601u, 4}, std::tuple{4, 3, 603u, 7}, std::tuple{4, 4, 601u, 6}, std::tuple{4, 4, 602u, 8},
+        std::tuple{8, 2, 783u, 5}, std::tuple{12, 2, 823u, 5}}) {
+    const Animation a = rigid_tube(bones, poses, seed, 24).animation;
+    const std::string name = std::to_string(poses) + " poses, " + std::to_string(bones) + " bones, seed " +
+                             std::to_string(seed) + ", " + std::to_string(handles) + " handles";
     const FitResult rigid = run(a, handles, true);
     EXPECT_LT(rigid.metrics.e_rms, 1e-3) << name << ", rigid";
     EXPECT_EQ(rigid.exact_handles, bones) << name << ", rigid";
@@ -495,17 +500,16 @@ TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
   // Dense fits that Step 2 left above 1e-3 (1.6e-3 and 2.4e-3 before).
   EXPECT_LT(run(rigid_tube(3, 4, 603, 24).animation, 5, false).metrics.e_rms, 1e-3);
   EXPECT_LT(run(rigid_tube(4, 4, 602, 24).animation, 6, false).metrics.e_rms, 1e-3);
-  // With the true count nothing is retried, nor where the animation is not near a skin (noise).
+  // With the true count nothing is retried, nor with an influence limit (the true weights are dense here: no fit
+  // with K = 2 is exact, with any count).
   EXPECT_EQ(run(rigid_tube(4, 4, 601, 24).animation, 4, true).exact_handles, 0);
-  SyntheticOptions so;
-  so.handles = 4;
-  so.poses = 4;
-  so.affine = 0.0;
-  so.noise = 1e-2;
-  so.seed = 601;
-  const FitResult noisy = run(make_synthetic_animation(so).animation, 6, true);
-  EXPECT_EQ(noisy.exact_handles, 0);
-  EXPECT_FALSE(says(noisy, 4));
+  FitOptions limited;
+  limited.handles = 6;
+  limited.refine.max_influences = 2;
+  const FitResult sparse = fit(rigid_tube(4, 4, 601, 24).animation, limited);
+  EXPECT_GT(sparse.metrics.e_rms, 1e-3);
+  EXPECT_EQ(sparse.exact_handles, 0);
+  EXPECT_FALSE(says(sparse, 4));
 }
 
 TEST(Fit, CylinderDatasetWithMoreHandlesThanBones) {
