@@ -242,10 +242,11 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
                    refined_e_rms, result.seconds_refine, true});
   }
   // Near an exact rig but not on it (retry_with_fewer_handles), with fewer than 3P + 1 handles (those fit any
-  // animation exactly, so their flat says nothing). Not with smoothness or an influence limit, which need not be exact
-  // on an exact rig, nor for a skeleton, which would join the copies.
-  if (retry_exact && !stop && H > 2 && H < 3 * P + 1 && refine.smoothness == 0 && refine.max_influences == 0 &&
-      !options.skeleton.skeleton && result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
+  // animation exactly, so their flat says nothing). Not with smoothness, which is not exact by design, nor for a
+  // skeleton, which would join the copies. (With an influence limit the rig need not be exact where the flat is: a
+  // search then costs its Steps 1 and 2, and keeps nothing unless it is better.)
+  if (retry_exact && !stop && H > 2 && H < 3 * P + 1 && refine.smoothness == 0 && !options.skeleton.skeleton &&
+      result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
     t = std::chrono::steady_clock::now();
     retry_with_fewer_handles(unit, options, H, rig_e_rms, relay, result);
     result.seconds_refine += seconds_since(t);

@@ -365,8 +365,8 @@ double exact_fit_error(const Animation& a, int handles, bool rigid = false, int 
 }
 
 /// 8 bones, every vertex on its 4 largest true weights (renormalised), and the poses skinned with that rig.
-Animation four_influences() {
-  SyntheticAnimation s = rigid_tube(8, 40, 27, 40);
+Animation four_influences(int poses = 40, unsigned seed = 27) {
+  SyntheticAnimation s = rigid_tube(8, poses, seed, 40);
   Rig rig = s.truth;
   for (int i = 0; i < rig.weights.rows(); ++i) {
     Eigen::VectorXd w = rig.weights.row(i).transpose();
@@ -500,16 +500,17 @@ TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
   // Dense fits that Step 2 left above 1e-3 (1.6e-3 and 2.4e-3 before).
   EXPECT_LT(run(rigid_tube(3, 4, 603, 24).animation, 5, false).metrics.e_rms, 1e-3);
   EXPECT_LT(run(rigid_tube(4, 4, 602, 24).animation, 6, false).metrics.e_rms, 1e-3);
-  // With the true count nothing is retried, nor with an influence limit (the true weights are dense here: no fit
-  // with K = 2 is exact, with any count).
-  EXPECT_EQ(run(rigid_tube(4, 4, 601, 24).animation, 4, true).exact_handles, 0);
+  // With an influence limit too, where the rig has that many (8 bones, 4 influences, 4 poses, 2 handles more: 0.406
+  // before; 7 of 24 such fits of 5 and 8 bones with 4, 8 and 20 poses missed before, 2 after).
   FitOptions limited;
-  limited.handles = 6;
-  limited.refine.max_influences = 2;
-  const FitResult sparse = fit(rigid_tube(4, 4, 601, 24).animation, limited);
-  EXPECT_GT(sparse.metrics.e_rms, 1e-3);
-  EXPECT_EQ(sparse.exact_handles, 0);
-  EXPECT_FALSE(says(sparse, 4));
+  limited.handles = 10;
+  limited.refine.rigid = true;
+  limited.refine.max_influences = 4;
+  const FitResult sparse = fit(four_influences(4, 905), limited);
+  EXPECT_LT(sparse.metrics.e_rms, 1e-3);
+  EXPECT_EQ(sparse.exact_handles, 8);
+  // With the true count nothing is retried.
+  EXPECT_EQ(run(rigid_tube(4, 4, 601, 24).animation, 4, true).exact_handles, 0);
 }
 
 TEST(Fit, CylinderDatasetWithMoreHandlesThanBones) {
