@@ -48,8 +48,9 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
                         bool retry_exact);
 
 /// A fit of H handles that came near an exact rig but missed it, retried with fewer handles: the fewest B < H whose
-/// Step-2 flat is within kNearlyExactERms (Steps 1 and 2 only, for 1, 2, 4, … handles up to H − 1, then bisection),
-/// then full fits of B and, where that is not exact, B + 1 handles with the same options. The best of them that is
+/// Step-2 flat is within kNearlyExactERms (Steps 1 and 2 only, for 1, 2, 4, … handles up to H − 1, then bisection);
+/// where B's flat is exact (kExactERms), full fits of B and, where that is not exact, B + 1 handles with the same
+/// options. The best of them that is
 /// better than `rig_e_rms` replaces result.rig, padded with copies of its handles that no vertex uses, and sets
 /// result.exact_handles, with a warning.
 /// @param[in] unit       the animation in the fit's normalised coordinates
@@ -72,12 +73,14 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
       return !stop;
     };
   };
+  std::map<int, double> flat_e_rms;  // of the counts tried
   auto flat_fits = [&](int handles) {
     const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
     VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
     const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
                                                      options.closest_flat, labelled(handles));
-    return !stop && e_rms_from_squared_error(step2.squared_error, n, P, 1.0) <= kNearlyExactERms;
+    flat_e_rms[handles] = e_rms_from_squared_error(step2.squared_error, n, P, 1.0);
+    return !stop && flat_e_rms[handles] <= kNearlyExactERms;
   };
   int lo = 0, hi = 1;  // invariant once the doubling ends: lo's flat does not fit (0: none tried), hi's does
   while (!flat_fits(hi)) {
@@ -89,6 +92,9 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
     const int mid = lo + (hi - lo) / 2;
     (flat_fits(mid) ? hi : lo) = mid;
   }
+  // An exact rig's flat of its B bones is exact (rounding level); a real animation's flats fall smoothly with the
+  // count, so the fewest handles within kNearlyExactERms fit it only to about that (no fits of fewer handles then).
+  if (stop || !(flat_e_rms[hi] <= kExactERms)) return;
   FitResult best;
   int best_handles = 0;
   for (int handles = hi; handles <= std::min(hi + 1, H - 1) && !stop; ++handles) {
@@ -241,12 +247,15 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
     relay(Progress{"refine", "rig refined: " + std::to_string(refined.iterations) + (refined.iterations == 1 ? " pass" : " passes"), refined.iterations,
                    refined_e_rms, result.seconds_refine, true});
   }
-  // Near an exact rig but not on it (retry_with_fewer_handles), with fewer than 3P + 1 handles (those fit any
-  // animation exactly, so their flat says nothing). Not with smoothness, which is not exact by design, nor for a
-  // skeleton, which would join the copies. (With an influence limit the rig need not be exact where the flat is: a
-  // search then costs its Steps 1 and 2, and keeps nothing unless it is better.)
-  if (retry_exact && !stop && H > 2 && H < 3 * P + 1 && refine.smoothness == 0 && !options.skeleton.skeleton &&
-      result.flat_e_rms <= kNearlyExactERms && rig_e_rms > kExactERms) {
+  // A rigid or sparse rig far from a flat that is near an exact rig (retry_with_fewer_handles), with fewer than 3P + 1
+  // handles (those fit any animation exactly, so their flat says nothing). Not for dense fits: their rig is as close
+  // as their flat (the misses were at 1.1e-3–2.8e-3), and on real data with many handles (compress's 64–100 on
+  // horse-gallop) flats fall within 1e-2, where every fit would pay for a search. Not with smoothness, which is not
+  // exact by design, nor for a skeleton, which would join the copies. (With an influence limit the rig need not be
+  // exact where the flat is: a search then costs its Steps 1 and 2, and keeps nothing unless it is better.)
+  if (retry_exact && !stop && (refine.rigid || refine.max_influences > 0) && H > 2 && H < 3 * P + 1 &&
+      refine.smoothness == 0 && !options.skeleton.skeleton && result.flat_e_rms <= kNearlyExactERms &&
+      rig_e_rms > kExactERms) {
     t = std::chrono::steady_clock::now();
     retry_with_fewer_handles(unit, options, H, rig_e_rms, relay, result);
     result.seconds_refine += seconds_since(t);
