@@ -50,19 +50,18 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
 /// A fit of H handles that came near an exact rig but missed it, retried with fewer handles: the fewest B < H whose
 /// Step-2 flat is within kNearlyExactERms (Steps 1 and 2 only, for 1, 2, 4, … handles up to H − 1, then bisection);
 /// where B's flat is exact (kExactERms), full fits of B and, where that is not exact, B + 1 handles with the same
-/// options. The best of them that is
-/// better than `rig_e_rms` replaces result.rig, padded with copies of its handles that no vertex uses, and sets
-/// result.exact_handles, with a warning.
+/// options. The best of them that is better than `rig_e_rms` replaces result.rig, padded with copies of its handles
+/// that no vertex uses, and sets result.exact_handles, with a warning.
 /// @param[in] unit       the animation in the fit's normalised coordinates
 /// @param[in] rig_e_rms  the E_RMS of result.rig
 void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, int H, double rig_e_rms,
                               const ProgressCallback& relay, FitResult& result) {
   // Where the poses are too few to show the bone count (4B > 3P), any flat that holds the bones' flat fits, and Step 2
   // can end on one that does not hold the bones, or crawl with the extra handles: the rigid starts then miss the bones
-  // (the cylinder's 4 rigid bones with 5, 6 or 8 handles: E_RMS 0.006–0.009), and dense fits end above 1e-3. A flat
-  // of fewer handles that still fits is the bones' own (or near it), and Step 2 is fast there. The fits of fewer
-  // handles are nearly exact from B on (B − 1 handles leave a bone out), but not always below 1e-3 past B (the crawl),
-  // hence the looser test for the search and the exact one for the fits.
+  // (the cylinder's 4 rigid bones with 5, 6 or 8 handles: E_RMS 0.006–0.009). A flat of fewer handles that still
+  // fits is the bones' own (or near it), and Step 2 is fast there. The flats of fewer handles are nearly exact from B
+  // on (B − 1 handles leave a bone out), but not always below 1e-3 past B (the crawl), hence the looser test for the
+  // search.
   const int n = unit.num_vertices(), P = unit.num_poses();
   bool stop = false;
   auto labelled = [&](int handles) {  // the events of a fit of fewer handles, named so
