@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <limits>
 #include <map>
 #include <cmath>
 #include <cstdio>
@@ -74,11 +75,15 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
   };
   std::map<int, double> flat_e_rms;  // of the counts tried
   auto flat_fits = [&](int handles) {
-    const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
-    VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
-    const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
-                                                     options.closest_flat, labelled(handles));
-    flat_e_rms[handles] = e_rms_from_squared_error(step2.squared_error, n, P, 1.0);
+    flat_e_rms[handles] = std::numeric_limits<double>::infinity();
+    try {
+      const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
+      VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
+      const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
+                                                       options.closest_flat, labelled(handles));
+      flat_e_rms[handles] = e_rms_from_squared_error(step2.squared_error, n, P, 1.0);
+    } catch (const Error&) {  // (counts as a flat that does not fit; the fit of H handles stands)
+    }
     return !stop && flat_e_rms[handles] <= kNearlyExactERms;
   };
   int lo = 0, hi = 1;  // invariant once the doubling ends: lo's flat does not fit (0: none tried), hi's does
@@ -251,7 +256,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
   // as their flat (the misses were at 1.1e-3–2.8e-3), and on real data with many handles (compress's 64–100 on
   // horse-gallop) flats fall within 1e-2, where every fit would pay for a search. Not with smoothness, which is not
   // exact by design, nor for a skeleton, which would join the copies. (With an influence limit the rig need not be
-  // exact where the flat is: a search then costs its Steps 1 and 2, and keeps nothing unless it is better.)
+  // exact where the flat is: a search then costs its Steps 1 and 2, and where the fewest handles' flat is exact the
+  // fits of B and B + 1 handles, and keeps nothing unless it is better.)
   if (retry_exact && !stop && (refine.rigid || refine.max_influences > 0) && H > 2 && H < 3 * P + 1 &&
       refine.smoothness == 0 && !options.skeleton.skeleton && result.flat_e_rms <= kNearlyExactERms &&
       rig_e_rms > kExactERms) {

@@ -114,10 +114,11 @@ struct FitResult {
   int fewer_handles = 0;
   double fewer_handles_e_rms = 0;
   /// Where the rigid or sparse fit of H handles came near an exact rig but missed it (its flat at E_RMS 1e-2 or less,
-  /// its rig above 1e-3; without smoothness or skeleton, and H < 3P + 1), the flat of B < H handles is exact, and the
-  /// fit of B handles with the same options did better: B. The rig then holds that fit's B handles and H − B copies
-  /// of them that no vertex uses, with a warning; the other fields (Steps 1–3, the refinement's history) describe the
-  /// fit of H handles, and seconds_refine includes the retry. Else 0.
+  /// its rig above 1e-3; without smoothness or skeleton, and 2 < H < 3P + 1), the flat of the fewest handles C within
+  /// 1e-2 is exact, and the fit of B = C or C + 1 (< H) handles with the same options did better: B. The rig and
+  /// metrics are then that fit's B handles and H − B copies of them that no vertex uses, with a warning; the other
+  /// fields (Steps 1–3, the refinement's history) describe the fit of H handles, and seconds_refine includes the
+  /// retry. Else 0.
   int exact_handles = 0;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
