@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <optional>
 
 #include "detail/flat_solver.h"
 #include "detail/flat_start.h"
@@ -80,6 +81,34 @@ Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::Matri
   return flat;
 }
 
+/// Reduced rows (ClosestFlatOptions::row_tolerance), chosen on the top level and handed down the coarse levels: the
+/// basis, the energy that the top min(4H, 3P) directions leave out (no skinning with H handles fits the trajectories
+/// better: its trajectories span at most 4H dimensions), and the Gram matrix it came from, of the innermost level's
+/// vertices (where the starts run: its blend start reuses the eigenvectors).
+struct RowReduction {
+  Eigen::MatrixXd basis;  // 3P by R, or empty: the full rows
+  double bound = 0;       // that energy, over the vertices the Gram matrix summed
+  std::optional<detail::TrajectoryGram> gram;
+  int gram_level = 0;  // the vertices of the level whose trajectories the Gram matrix sums (before its sampling)
+};
+
+/// The fewest R ≥ min(4H, 3P) top eigenvectors of the trajectories' Gram matrix that leave out at most tolerance²
+/// times RowReduction::bound; none where R > 3P − 3P/4 (too few rows saved to pay for the conversions). Computes
+/// the eigenvectors where it keeps some.
+void choose_rows(RowReduction& reduction, int handles, double tolerance) {
+  detail::TrajectoryGram& gram = *reduction.gram;
+  const int rows = static_cast<int>(gram.values.size()), least = std::min(4 * handles, rows);
+  std::vector<double> smallest(rows + 1, 0.0);  // smallest[k]: the sum of the k smallest eigenvalues
+  for (int k = 0; k < rows; ++k) smallest[k + 1] = smallest[k] + std::max(gram.values(k), 0.0);
+  reduction.bound = smallest[rows - least];
+  int kept = least;
+  while (kept < rows && smallest[rows - kept] > tolerance * tolerance * reduction.bound) ++kept;
+  if (kept <= rows - rows / 4) {
+    detail::add_eigenvectors(gram);
+    reduction.basis = gram.vectors.rightCols(kept);
+  }
+}
+
 /// What the start gives the main iteration.
 struct Start {
   State state;
@@ -130,9 +159,11 @@ std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int 
 namespace {
 
 /// fit_closest_flat; `release`, if not null, is vertex_transforms itself, to be freed once the start is chosen.
+/// `reduction`: the reduced rows that the top level chose, or null on the top level.
 ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
                                Eigen::MatrixXd* release, const Eigen::VectorXd& vertex_errors, int handles,
-                               const ClosestFlatOptions& options, const ProgressCallback& progress) {
+                               const ClosestFlatOptions& options, const ProgressCallback& progress,
+                               const RowReduction* reduction) {
   const int n = animation.num_vertices(), P = animation.num_poses();
   validate_declared(options);
   if (handles < 1) throw Error::about_options("{handles} must be at least 1 (got " + std::to_string(handles) + ")");
@@ -152,12 +183,54 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   const double diag = bounding_box_diagonal(animation.rest);
   auto e_rms = [&](double squared) { return e_rms_from_squared_error(squared, n, P, diag); };
 
-  FlatSolver solver(animation, handles);
   ClosestFlatResult result;
   bool stop = false;
   auto report = [&](const std::string& message, int iteration, double squared) {
     if (progress && !progress(Progress{"closest_flat", message, iteration, e_rms(squared), seconds()})) stop = true;
   };
+  // Reduced rows, chosen on the top level from the Gram matrix of the innermost level's trajectories (all of them
+  // without a coarse level; a stratified sample of the rest). Only where R can fall well below 3P: 3P ≥ 8H (R ≥
+  // 4H), and 3P ≤ 1024 (the eigensolve of a 3P by 3P matrix: 0.1–0.3 s at 612).
+  const int pose_rows = 3 * P;
+  RowReduction own;
+  if (!reduction && options.row_tolerance > 0 && pose_rows >= 8 * handles && pose_rows <= 1024 &&
+      n >= 5 * handles) {
+    const std::vector<int> innermost = picked.empty()
+                                           ? std::vector<int>()
+                                           : innermost_coarse_vertices(n, P, options.subsample_vertices, handles);
+    if (innermost.empty()) {
+      own.gram = detail::trajectory_gram(animation.poses, false);
+      own.gram_level = n;
+    } else {
+      Eigen::MatrixXd gathered(animation.poses.rows(), innermost.size());
+      for (size_t k = 0; k < innermost.size(); ++k) gathered.col(k) = animation.poses.col(innermost[k]);
+      own.gram = detail::trajectory_gram(gathered, false);
+      own.gram_level = static_cast<int>(innermost.size());
+    }
+    choose_rows(own, handles, options.row_tolerance);
+  }
+  // The energy left out, over all vertices: above a sampled Gram matrix's bound (scaled) by more than 4 times the
+  // tolerance, the sample did not show every direction: the full rows instead.
+  FlatSolver solver = [&] {
+    FlatSolver reduced(animation, handles, reduction ? reduction->basis : own.basis);
+    if (reduction || !reduced.reduced()) return reduced;
+    const double left_out = std::max(reduced.left_out_energy(), 0.0);
+    const double tolerance = options.row_tolerance;
+    if (own.gram->sampled < n && left_out > 4 * tolerance * tolerance * own.bound * n / own.gram->sampled) {
+      own.basis = Eigen::MatrixXd();
+      return FlatSolver(animation, handles);
+    }
+    result.left_out_e_rms = e_rms(left_out);
+    report("kept " + std::to_string(own.basis.cols()) + " of the trajectories' " + std::to_string(pose_rows) +
+               " principal directions; the others hold",
+           -1, left_out);
+    return reduced;
+  }();
+  const RowReduction& rows = reduction ? *reduction : own;
+  result.rows = solver.reduced() ? static_cast<int>(rows.basis.cols()) : pose_rows;
+  // The Gram matrix's eigenvectors, where they are this level's (for the blend start).
+  const detail::TrajectoryGram* level_gram =
+      rows.gram && rows.gram_level == n && rows.gram->vectors.size() > 0 ? &*rows.gram : nullptr;
   const bool weighted = options.weight_by_min_singular;
 
   // The start: from a coarse level, or the best of the PCA starts.
@@ -190,7 +263,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       return go;
     };
     const ClosestFlatResult coarse =
-        closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress);
+        closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress, &rows);
     Start start{{}, coarse.start_fraction, coarse.iterations, coarse.start, coarse.bones_flat};
     Eigen::MatrixXd flat = coarse.flat;
     if (!flat.allFinite()) {  // a safety net: start from the PCA of the coarse vertices' transforms instead
@@ -203,7 +276,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     }
     gathered = Eigen::MatrixXd();
     if (release) *release = Eigen::MatrixXd();  // before the first local step on all vertices
-    start.state = solver.evaluate(flat, weighted);
+    start.state = solver.evaluate(solver.to_rows(flat), weighted);
     report("coarse flat on all vertices", -1, start.state.error);
     return start;
   };
@@ -228,7 +301,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       if (stop && best.state.flat.size() > 0) break;
       const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
       try_start(
-          solver.evaluate(detail::pca_start(vertex_transforms, order, count, handles), weighted), fraction, "pca",
+          solver.evaluate(solver.to_rows(detail::pca_start(vertex_transforms, order, count, handles)), weighted),
+          fraction, "pca",
           "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices");
     }
     // And the flat through rigid motions of clusters of the trajectories (k-means with rigid motions, as the rigid
@@ -240,9 +314,9 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       vbar.topRows(3) = animation.rest.transpose();
       vbar.row(3).setOnes();
       std::vector<int> label = detail::trajectory_clusters(vbar, animation.poses, handles);
-      Eigen::MatrixXd motions = best.state.flat;  // for a handle that no cluster fits
+      Eigen::MatrixXd motions = solver.to_poses(best.state.flat);  // for a handle that no cluster fits
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
-      try_start(solver.evaluate(motions, weighted), 0.0, "rigid_clusters",
+      try_start(solver.evaluate(solver.to_rows(motions), weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
@@ -253,14 +327,14 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       auto blend_starts = [&](bool homogeneous_row) {
         const std::string note = homogeneous_row ? ", with the homogeneous row" : "";
         const detail::BlendCoordinates blend =
-            detail::blend_coordinates(vbar, animation.poses, handles, homogeneous_row);
+            detail::blend_coordinates(vbar, animation.poses, handles, homogeneous_row, level_gram);
         rank_deficient = blend.rank_deficient;
         bool tried = false;
         if (blend.coords.size() > 0) {
           Eigen::MatrixXd flat = detail::solve_transforms(vbar, animation.poses, blend.coords, Eigen::VectorXd());
           FlatSolver::normalize(flat);
           if (flat.allFinite()) {
-            try_start(solver.evaluate(flat, weighted), 0.0, "blend",
+            try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "blend",
                       "start from the trajectories' blend structure" + note);
             tried = true;
           }
@@ -268,9 +342,9 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         if (blend.fewer_bones > 0 && !stop) {
           Eigen::MatrixXd bones_flat;
           const Eigen::MatrixXd flat = fewer_bones_flat(vbar, animation.poses, homogeneous_row, blend.fewer_bones,
-                                                        best.state.flat, bones_flat);
+                                                        solver.to_poses(best.state.flat), bones_flat);
           if (flat.size() > 0) {
-            State s = solver.evaluate(flat, weighted);
+            State s = solver.evaluate(solver.to_rows(flat), weighted);
             if (e_rms(s.error) < kExactStart) {
               fewer_bones_fit = std::move(bones_flat);
               try_start(std::move(s), 0.0, "blend",
@@ -337,7 +411,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   State final_state = current_is_best ? std::move(current) : State();
   current = State();
   if (!current_is_best) final_state = solver.evaluate(best_flat, false);
-  result.flat = std::move(final_state.flat);
+  result.flat = solver.to_poses(final_state.flat);
   result.coords = std::move(final_state.coords);
   result.squared_error = final_state.error;
   return result;
@@ -348,13 +422,14 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
                                    const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
                                    const ProgressCallback& progress) {
-  return closest_flat(animation, vertex_transforms, nullptr, vertex_errors, handles, options, progress);
+  return closest_flat(animation, vertex_transforms, nullptr, vertex_errors, handles, options, progress, nullptr);
 }
 
 ClosestFlatResult fit_closest_flat(const Animation& animation, Eigen::MatrixXd&& vertex_transforms,
                                    const Eigen::VectorXd& vertex_errors, int handles, const ClosestFlatOptions& options,
                                    const ProgressCallback& progress) {
-  return closest_flat(animation, vertex_transforms, &vertex_transforms, vertex_errors, handles, options, progress);
+  return closest_flat(animation, vertex_transforms, &vertex_transforms, vertex_errors, handles, options, progress,
+                      nullptr);
 }
 
 }  // namespace hyperskin

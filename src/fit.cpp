@@ -186,6 +186,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
   result.flat_coarse_iterations = step2.coarse_iterations;
   result.start_fraction = step2.start_fraction;
   result.start = step2.start;
+  result.flat_rows = step2.rows;
+  result.flat_left_out_e_rms = step2.left_out_e_rms;
   auto e_rms = [&](double squared) { return e_rms_from_squared_error(squared, n, P, 1.0); };  // unit diagonal
   for (double h : step2.history) result.flat_history.push_back(e_rms(h));
   result.flat_e_rms = e_rms(step2.squared_error);

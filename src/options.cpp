@@ -40,6 +40,7 @@ FitOptions fit_preset(std::string_view name) {
     o.vertex_transforms.normal_weight = 0;
     o.closest_flat.start_fraction = 0.5;
     o.closest_flat.subsample_vertices = 0;
+    o.closest_flat.row_tolerance = 0;
     o.closest_flat.weight_by_min_singular = true;
     o.closest_flat.lbfgs_memory = 0;
     o.closest_flat.max_iterations = 2;

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
 #include "detail/flat_start.h"        // the starts (src/detail)
 #include "detail/skinning_systems.h"  // the global step's normal equations (src/detail)
 
@@ -360,4 +361,70 @@ TEST(ClosestFlat, TheBlendStartFindsAnExactRigOfFewerBonesThanHandles) {
   EXPECT_LT(r.squared_error, 1e-14 * s.animation.poses.squaredNorm());
   const Rig rig = simplex_rig(r.flat, r.coords);
   EXPECT_LT((skin(s.animation.rest, rig) - s.animation.poses).squaredNorm(), 1e-14 * s.animation.poses.squaredNorm());
+}
+
+TEST(ClosestFlat, ReducedRowsGiveTheSameLocalStepAndTheProjectedGlobalStep) {
+  // Inside the span of an orthonormal U (3P by R), the local step on the rows Uᵀv'_i is the full one (coordinates and
+  // full errors), and the global step is the full one projected onto the span.
+  const SyntheticAnimation s = noisy_tube(2e-3);
+  const Animation& a = s.animation;
+  const int H = 5, rows = 3 * a.num_poses(), R = 17;
+  const Eigen::MatrixXd basis = Eigen::HouseholderQR<Eigen::MatrixXd>(Eigen::MatrixXd::Random(rows, R)).householderQ() *
+                                Eigen::MatrixXd::Identity(rows, R);
+  const detail::FlatSolver full(a, H), reduced(a, H, basis);
+  ASSERT_TRUE(reduced.reduced());
+  Eigen::MatrixXd flat = s.truth.transforms * Eigen::MatrixXd::Random(4, H).cwiseAbs();
+  flat += 0.1 * Eigen::MatrixXd::Random(flat.rows(), H);
+  const Eigen::MatrixXd in_rows = reduced.to_rows(flat);
+  ASSERT_EQ(in_rows.rows(), 4 * R);
+  const Eigen::MatrixXd inside = reduced.to_poses(in_rows);  // flat projected onto the span
+  ASSERT_EQ(inside.rows(), flat.rows());
+  const detail::FlatSolver::State f = full.evaluate(inside, false), r = reduced.evaluate(in_rows, false);
+  EXPECT_LT((f.coords - r.coords).cwiseAbs().maxCoeff(), 1e-8 * f.coords.cwiseAbs().maxCoeff());
+  EXPECT_LT((f.errors - r.errors).cwiseAbs().maxCoeff(), 1e-9 * a.poses.colwise().squaredNorm().maxCoeff());
+  EXPECT_NEAR(r.error, f.error, 1e-9 * f.error);
+  // The energy outside the span is part of every error.
+  EXPECT_GE(r.error, reduced.left_out_energy() * (1 - 1e-9));
+  EXPECT_GT(reduced.left_out_energy(), 0);
+  const Eigen::MatrixXd global_full = full.global_step(f), global_reduced = reduced.to_poses(reduced.global_step(r));
+  const Eigen::MatrixXd projected = reduced.to_poses(reduced.to_rows(global_full));
+  EXPECT_LT((global_reduced - projected).cwiseAbs().maxCoeff(), 1e-8 * projected.cwiseAbs().maxCoeff());
+  EXPECT_GT((global_full - projected).cwiseAbs().maxCoeff(), 1e-4 * projected.cwiseAbs().maxCoeff());
+}
+
+TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
+  // 8 bones, 40 poses: the trajectories span 32 of their 120 dimensions, and a flat of 3 handles must leave out all
+  // but 12 of them, so Step 2 runs on at most 32 rows (row_tolerance), at the error of the full rows.
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 40;
+  so.rings = 24;
+  so.noise = 1e-4;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  const Animation& a = s.animation;
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  ClosestFlatOptions full_rows;
+  full_rows.row_tolerance = 0;
+  const ClosestFlatResult reduced = fit_closest_flat(a, t.transforms, t.errors, 3);
+  const ClosestFlatResult full = fit_closest_flat(a, t.transforms, t.errors, 3, full_rows);
+  EXPECT_EQ(full.rows, 120);
+  EXPECT_EQ(full.left_out_e_rms, 0);
+  EXPECT_GE(reduced.rows, 12);
+  EXPECT_LE(reduced.rows, 40);
+  EXPECT_GT(reduced.left_out_e_rms, 0);
+  EXPECT_LT(reduced.squared_error, 1.01 * full.squared_error);
+  // The flat comes back in the full rows, and squared_error is its full error.
+  ASSERT_EQ(reduced.flat.rows(), 12 * a.num_poses());
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(a, reduced.flat, coords, errors);
+  EXPECT_NEAR(errors.sum(), reduced.squared_error, 1e-6 * reduced.squared_error);
+
+  // An exact rig of 4 bones with many poses stays exact.
+  so.handles = 4;
+  so.noise = 0;
+  const SyntheticAnimation exact = make_synthetic_animation(so);
+  const VertexTransformsResult te = estimate_vertex_transforms(exact.animation);
+  const ClosestFlatResult e = fit_closest_flat(exact.animation, te.transforms, te.errors, 4);
+  EXPECT_LT(e.squared_error, 1e-12 * exact.animation.poses.squaredNorm());
 }

@@ -92,6 +92,8 @@ struct FitResult {
   int flat_coarse_iterations = 0;    ///< Step 2 iterations run first on the coarse subset
   double start_fraction = 0;         ///< Step 2's start: the fraction of best-fitted vertices used (0: not PCA)
   std::string start;                 ///< Step 2's start that won (ClosestFlatResult::start)
+  int flat_rows = 0;                 ///< the rows Step 2 iterated on (ClosestFlatResult::rows)
+  double flat_left_out_e_rms = 0;    ///< the E_RMS that those rows leave out (ClosestFlatResult::left_out_e_rms)
   int simplex_sweeps = 0;            ///< Step 3 sweeps run
   double flat_e_rms = 0;             ///< E_RMS of the projection onto the flat (Step 3 keeps it)
   std::vector<double> flat_history;  ///< E_RMS after each Step 2 iteration

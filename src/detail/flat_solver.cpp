@@ -8,12 +8,47 @@
 
 namespace hyperskin::detail {
 
-FlatSolver::FlatSolver(const Animation& animation, int handles)
-    : poses_(animation.poses), n_(animation.num_vertices()), h_(handles) {
+namespace {
+
+/// Every handle's 4 by R block of transform columns (Rig layout: row 4r + a, a < 4, of column j) times m (R by R').
+Eigen::MatrixXd times_rows(const Eigen::MatrixXd& flat, const Eigen::MatrixXd& m) {
+  const int H = static_cast<int>(flat.cols()), rows = static_cast<int>(flat.rows() / 4);
+  const int out_rows = static_cast<int>(m.cols());
+  Eigen::MatrixXd out(4 * out_rows, H);
+  for (int j = 0; j < H; ++j)
+    Eigen::Map<Eigen::MatrixXd>(out.col(j).data(), 4, out_rows).noalias() =
+        Eigen::Map<const Eigen::MatrixXd>(flat.col(j).data(), 4, rows) * m;
+  return out;
+}
+
+}  // namespace
+
+FlatSolver::FlatSolver(const Animation& animation, int handles) : FlatSolver(animation, handles, Eigen::MatrixXd()) {}
+
+FlatSolver::FlatSolver(const Animation& animation, int handles, const Eigen::MatrixXd& basis)
+    : poses_(animation.poses), basis_(basis), n_(animation.num_vertices()), h_(handles) {
   vbar_.resize(4, n_);
   vbar_.topRows(3) = animation.rest.transpose();
   vbar_.row(3).setOnes();
   target_norms_ = poses_.colwise().squaredNorm().transpose();
+  if (reduced()) {
+    reduced_poses_.resize(basis_.cols(), n_);
+    parallel_blocks(n_, kVertexBlock, [&](int b, int e) {
+      reduced_poses_.middleCols(b, e - b).noalias() = basis_.transpose() * poses_.middleCols(b, e - b);
+    });
+  }
+}
+
+double FlatSolver::left_out_energy() const {
+  return reduced() ? target_norms_.sum() - reduced_poses_.squaredNorm() : 0.0;
+}
+
+Eigen::MatrixXd FlatSolver::to_rows(const Eigen::MatrixXd& flat) const {
+  return reduced() ? times_rows(flat, basis_) : flat;
+}
+
+Eigen::MatrixXd FlatSolver::to_poses(const Eigen::MatrixXd& flat) const {
+  return reduced() ? times_rows(flat, basis_.transpose()) : flat;
 }
 
 FlatSolver::State FlatSolver::evaluate(const Eigen::MatrixXd& flat, bool weighted) const {
@@ -30,11 +65,11 @@ FlatSolver::State FlatSolver::evaluate(const Eigen::MatrixXd& flat, bool weighte
 }
 
 Eigen::MatrixXd FlatSolver::global_step(const State& s) const {
-  return solve_transforms(vbar_, poses_, s.coords, s.weighted ? s.omega : Eigen::VectorXd());
+  return solve_transforms(vbar_, rows(), s.coords, s.weighted ? s.omega : Eigen::VectorXd());
 }
 
 TransformSystem FlatSolver::system(const State& s) const {
-  return transform_system(vbar_, poses_, s.coords, s.weighted ? s.omega : Eigen::VectorXd());
+  return transform_system(vbar_, rows(), s.coords, s.weighted ? s.omega : Eigen::VectorXd());
 }
 
 void FlatSolver::normalize(Eigen::MatrixXd& flat) {
@@ -53,12 +88,12 @@ void FlatSolver::local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::M
   parallel_blocks(n_, kVertexBlock, [&](int b, int e) {
     // Per-thread buffers, kept from block to block; vertex index innermost (see lane_cholesky.h).
     thread_local Eigen::MatrixXd products, l;
-    const int count = e - b, rows = (count + kLanes - 1) / kLanes * kLanes;  // padded to whole groups of lanes
-    systems.lane_inputs(vbar_, poses_, b, e, rows, products, l);
+    const int count = e - b, padded = (count + kLanes - 1) / kLanes * kLanes;  // to whole groups of lanes
+    systems.lane_inputs(vbar_, rows(), b, e, padded, products, l);
     // One group of kLanes vertices at a time, each group's systems contiguous (see lane_cholesky.h).
     Eigen::Matrix<double, kLanes, Eigen::Dynamic> q(kLanes, H * H), u(kLanes, H), probe;
     VertexSystems::LaneValues ridge, lambda;
-    for (int g = 0; g < rows; g += kLanes) {
+    for (int g = 0; g < padded; g += kLanes) {
       // min zᵀQz − 2ℓᵀz s.t. 1ᵀz = 1 (u becomes z, one row per vertex).
       systems.lane_affine_minimisers(products, l, g, q.data(), u, lambda, ridge);
       const int n = std::min(kLanes, count - g);  // real (not padding) lanes

@@ -71,7 +71,7 @@ constexpr double kBoneSpanPower = 1e-12;
 constexpr double kBoneSpanGap = 1e6;
 /// Most vertices whose equations blend_coordinates sums (a stratified sample beyond): enough to fix the 16H unknowns
 /// many times over, and a bound on its cost (the sums cost N·(16H)²/2 and N·(3P)² multiply-adds).
-constexpr int kMaxBlendVertices = 16384;
+constexpr int kMaxBlendVertices = kMaxTrajectoryVertices;
 
 namespace {
 
@@ -92,8 +92,42 @@ int distinct_rows(const Eigen::MatrixXd& m) {
 
 }  // namespace
 
+TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors) {
+  const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows());
+  TrajectoryGram result;
+  std::vector<int> sample;
+  if (n > kMaxTrajectoryVertices) sample = stratified_sample(n, kMaxTrajectoryVertices);
+  result.sampled = sample.empty() ? n : static_cast<int>(sample.size());
+  // One symmetric rank update per block of vertices (the lower triangle: half a product's arithmetic), in parallel.
+  Eigen::MatrixXd lower = parallel_block_sum<Eigen::MatrixXd>(
+      result.sampled, kVertexBlock, [&] { return Eigen::MatrixXd::Zero(rows, rows).eval(); },
+      [&](int b, int e, Eigen::MatrixXd& out) {
+        if (sample.empty()) {
+          out.selfadjointView<Eigen::Lower>().rankUpdate(poses.middleCols(b, e - b));
+          return;
+        }
+        Eigen::MatrixXd block(rows, e - b);
+        for (int k = b; k < e; ++k) block.col(k - b) = poses.col(sample[k]);
+        out.selfadjointView<Eigen::Lower>().rankUpdate(block);
+      });
+  result.matrix = lower.selfadjointView<Eigen::Lower>();
+  const Eigen::MatrixXd& gram = result.matrix;
+  if (vectors) {
+    add_eigenvectors(result);
+  } else {
+    result.values = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(gram, Eigen::EigenvaluesOnly).eigenvalues();
+  }
+  return result;
+}
+
+void add_eigenvectors(TrajectoryGram& gram) {
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(gram.matrix);
+  gram.values = eig.eigenvalues();
+  gram.vectors = eig.eigenvectors();
+}
+
 BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
-                                   bool homogeneous_row) {
+                                   bool homogeneous_row, const TrajectoryGram* shared) {
   BlendCoordinates result;
   const int n = static_cast<int>(poses.cols()), pose_rows = static_cast<int>(poses.rows()), H = handles, r = 4 * H;
   const int rows = pose_rows + (homogeneous_row ? 1 : 0);  // of the trajectories as used
@@ -118,7 +152,9 @@ BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Mat
   // 7 fits above E_RMS 1e-3 against 3). The homogeneous row (1 for every vertex) is one more row and column of the
   // Gram matrix, and its part of c_i is U's last row.
   Eigen::MatrixXd span;
-  if (rows <= 1024) {
+  if (shared && shared->vectors.size() > 0 && !homogeneous_row) {
+    span = shared->vectors.rightCols(width);
+  } else if (rows <= 1024) {
     Eigen::MatrixXd gram(rows, rows);
     gram.topLeftCorner(pose_rows, pose_rows).noalias() = summed * summed.transpose();
     if (homogeneous_row) {

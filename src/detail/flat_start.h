@@ -19,6 +19,26 @@ Eigen::MatrixXd principal_directions(const Eigen::MatrixXd& data, int rank);
 /// @param[in] order       vertex indices into transforms' columns, best fitted first
 Eigen::MatrixXd pca_start(const Eigen::MatrixXd& transforms, const std::vector<int>& order, int count, int handles);
 
+/// The eigen decomposition of the trajectories' row Gram matrix Σ_i v'_i v'_iᵀ (3P by 3P), over a stratified sample of
+/// kMaxTrajectoryVertices vertices beyond that many: what blend_coordinates and Step 2's reduced rows
+/// (FlatSolver::reduced) both read, computed once.
+struct TrajectoryGram {
+  Eigen::MatrixXd matrix;   ///< 3P by 3P
+  Eigen::VectorXd values;   ///< 3P eigenvalues, ascending (the squared singular values of the sampled trajectories)
+  Eigen::MatrixXd vectors;  ///< 3P by 3P: column k is the eigenvector of values(k); empty until asked for
+  int sampled = 0;          ///< the vertices summed (N, or the sample's size)
+};
+
+/// Most vertices whose trajectories trajectory_gram sums (a stratified sample beyond).
+inline constexpr int kMaxTrajectoryVertices = 16384;
+
+/// @param[in] poses    3P by N deformed positions (3P ≤ 1024: beyond, blend_coordinates uses randomized subspace
+///                     iteration instead)
+/// @param[in] vectors  also the eigenvectors (the eigenvalues alone cost a third: 0.04 s against 0.12 s at 3P = 612)
+TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors);
+/// Adds the eigenvectors to a trajectory_gram computed without them.
+void add_eigenvectors(TrajectoryGram& gram);
+
 /// What blend_coordinates finds.
 struct BlendCoordinates {
   /// H by N affine coordinates (columns sum to 1), or empty where the trajectories cannot tell the 4H columns apart
@@ -54,7 +74,9 @@ struct BlendCoordinates {
 /// @param[in] homogeneous_row  use the trajectories with one more row, 1 for every vertex (the transforms' fourth
 ///            row (0, 0, 0, 1), which Σw = 1 reproduces): a bone whose translation is zero in every pose spans 3
 ///            dimensions of the poses alone, 4 with it. Then rows = 3P + 1 (else 3P) above.
+/// @param[in] gram   optional: trajectory_gram(poses) with its eigenvectors, computed once elsewhere (read only
+///            without the homogeneous row)
 BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
-                                   bool homogeneous_row = false);
+                                   bool homogeneous_row = false, const TrajectoryGram* gram = nullptr);
 
 }  // namespace hyperskin::detail

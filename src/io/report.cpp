@@ -96,6 +96,8 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
         {"coarse_iterations", result.flat_coarse_iterations},
         {"start_fraction_used", result.start_fraction},
         {"start_used", result.start},
+        {"rows", result.flat_rows},
+        {"left_out_e_rms", result.flat_left_out_e_rms},
         {"e_rms", result.flat_e_rms},
         {"e_rms_history", result.flat_history}}},
       {"simplex", {{"sweeps", result.simplex_sweeps}}},
