@@ -48,10 +48,10 @@ struct ClosestFlatOptions {
   /// trajectories) instead of their 3P coordinates, R the fewest (at least 4H) whose left-out energy is at most
   /// this fraction squared of what any rig of H handles must leave out (its trajectories span at most 4H
   /// dimensions). The flat that the reduced iterations reach is the full problem's plus that energy, at the optimum
-  /// an E_RMS at most √(1 + tolerance²) times the full one's (0.02 %: 1.0002 at the default). Only where it can
-  /// pay: 8H ≤ 3P ≤ 1024 and R ≤ 3P − 3P/4 (many poses, few dimensions in use: pcow, 204 poses and H = 18, has
-  /// 612 rows and R = 255). 0 = the full rows.
-  double row_tolerance = 0.02;
+  /// an E_RMS at most √(1 + tolerance²) times the full one's (1.00005 at the default). Only where it can pay:
+  /// 8H ≤ 3P ≤ 1024 and R ≤ 3P − 3P/4 (many poses, few dimensions in use: pcow, 204 poses and H = 18, has 612
+  /// rows and R = 266). 0 = the full rows.
+  double row_tolerance = 0.01;
 };
 
 /// The declarations of ClosestFlatOptions (options.h).
