@@ -209,8 +209,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     }
     choose_rows(own, handles, options.row_tolerance);
   }
-  // The energy left out, over all vertices: above a sampled Gram matrix's bound (scaled) by more than 4 times the
-  // tolerance, the sample did not show every direction: the full rows instead.
+  // The energy left out, over all vertices: above a sampled Gram matrix's bound (scaled) by more than 4·tolerance²,
+  // the sample did not show every direction: the full rows instead.
   FlatSolver solver = [&] {
     FlatSolver reduced(animation, handles, reduction ? reduction->basis : own.basis);
     if (reduction || !reduced.reduced()) return reduced;
@@ -228,9 +228,9 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   }();
   const RowReduction& rows = reduction ? *reduction : own;
   result.rows = solver.reduced() ? static_cast<int>(rows.basis.cols()) : pose_rows;
-  // The Gram matrix's eigenvectors, where they are this level's (for the blend start).
-  const detail::TrajectoryGram* level_gram =
-      rows.gram && rows.gram_level == n && rows.gram->vectors.size() > 0 ? &*rows.gram : nullptr;
+  if (reduction && solver.reduced()) result.left_out_e_rms = e_rms(std::max(solver.left_out_energy(), 0.0));
+  // The Gram matrix, where it is this level's (for the blend start).
+  const detail::TrajectoryGram* level_gram = rows.gram && rows.gram_level == n ? &*rows.gram : nullptr;
   const bool weighted = options.weight_by_min_singular;
 
   // The start: from a coarse level, or the best of the PCA starts.

@@ -12,6 +12,7 @@
 
 #include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
 #include "detail/flat_start.h"        // the starts (src/detail)
+#include "detail/parallel.h"          // ScopedThreads (src/detail)
 #include "detail/skinning_systems.h"  // the global step's normal equations (src/detail)
 
 using namespace hyperskin;
@@ -403,9 +404,12 @@ TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
   const SyntheticAnimation s = make_synthetic_animation(so);
   const Animation& a = s.animation;
   const VertexTransformsResult t = estimate_vertex_transforms(a);
-  ClosestFlatOptions full_rows;
+  ClosestFlatOptions converged;  // both fits run to convergence, so that their errors compare
+  converged.relative_tolerance = 1e-4;
+  converged.max_iterations = 1000;
+  ClosestFlatOptions full_rows = converged;
   full_rows.row_tolerance = 0;
-  const ClosestFlatResult reduced = fit_closest_flat(a, t.transforms, t.errors, 3);
+  const ClosestFlatResult reduced = fit_closest_flat(a, t.transforms, t.errors, 3, converged);
   const ClosestFlatResult full = fit_closest_flat(a, t.transforms, t.errors, 3, full_rows);
   EXPECT_EQ(full.rows, 120);
   EXPECT_EQ(full.left_out_e_rms, 0);
@@ -427,4 +431,37 @@ TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
   const VertexTransformsResult te = estimate_vertex_transforms(exact.animation);
   const ClosestFlatResult e = fit_closest_flat(exact.animation, te.transforms, te.errors, 4);
   EXPECT_LT(e.squared_error, 1e-12 * exact.animation.poses.squaredNorm());
+}
+
+TEST(ClosestFlat, ReducedRowsFromTheCoarseLevelAreTheSameForOneAndTwoThreads) {
+  // 4800 vertices: the directions come from the innermost coarse level's trajectories (2000 vertices), the energy
+  // left out is checked on all, and every level runs on them.
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 40;
+  so.rings = 200;
+  so.noise = 1e-5;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  const Animation& a = s.animation;
+  ASSERT_FALSE(coarse_vertices(a.num_vertices(), a.num_poses(), 2000, 5).empty());
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  auto fit = [&](int threads, double tolerance) {
+    const detail::ScopedThreads scoped(threads);
+    ClosestFlatOptions o;
+    o.row_tolerance = tolerance;
+    return fit_closest_flat(a, t.transforms, t.errors, 5, o);
+  };
+  const ClosestFlatResult one = fit(1, 0.01), two = fit(2, 0.01), full = fit(2, 0);
+  EXPECT_GE(one.rows, 20);
+  EXPECT_LE(one.rows, 32);  // the 8 bones' 32 dimensions
+  EXPECT_EQ(full.rows, 120);
+  EXPECT_EQ(one.rows, two.rows);
+  EXPECT_EQ(one.flat, two.flat);
+  EXPECT_EQ(one.coords, two.coords);
+  EXPECT_EQ(one.squared_error, two.squared_error);
+  EXPECT_LT(one.squared_error, 1.05 * full.squared_error);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(a, one.flat, coords, errors);
+  EXPECT_NEAR(errors.sum(), one.squared_error, 1e-6 * one.squared_error);
 }

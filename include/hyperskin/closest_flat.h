@@ -47,8 +47,11 @@ struct ClosestFlatOptions {
   /// Reduced rows: iterate on the trajectories' top R principal directions (the left singular vectors of the 3P by N
   /// trajectories) instead of their 3P coordinates, R the fewest (at least 4H) whose left-out energy is at most
   /// this fraction squared of what any rig of H handles must leave out (its trajectories span at most 4H
-  /// dimensions). The flat that the reduced iterations reach is the full problem's plus that energy, at the optimum
-  /// an E_RMS at most √(1 + tolerance²) times the full one's (1.00005 at the default). Only where it can pay:
+  /// dimensions). The best flat inside their span is at most that energy worse than the full optimum: an E_RMS at
+  /// most √(1 + tolerance²) times the full one's (1.00005 at the default). The directions come from the trajectories
+  /// of the innermost coarse level's vertices (all of them without a coarse level, a stratified sample of 16384 beyond
+  /// that); where that is not all, the energy left out over all vertices may be up to 4·tolerance² (else the full rows
+  /// are used): an E_RMS at most √(1 + 4·tolerance²) times the full one's. Only where it can pay:
   /// 8H ≤ 3P ≤ 1024 and R ≤ 3P − 3P/4 (many poses, few dimensions in use: pcow, 204 poses and H = 18, has 612
   /// rows and R = 266). 0 = the full rows.
   double row_tolerance = 0.01;
@@ -76,8 +79,8 @@ inline constexpr std::array kClosestFlatOptions = {
             "Step 2: with more than twice this many vertices, converge on a subset of at least this many first "
             "(0 = off)"),
     declare("flat_rows", &ClosestFlatOptions::row_tolerance, OptionGroup::solver, closed(0, 1),
-            "Step 2: iterate on the trajectories' top principal directions, leaving out at most this fraction of the "
-            "error that H handles must leave (0 = every coordinate of every pose)"),
+            "Step 2: iterate on the trajectories' top principal directions, leaving out at most this fraction squared "
+            "of the energy that H handles must leave out (0 = every coordinate of every pose)"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
@@ -101,8 +104,8 @@ struct ClosestFlatResult {
   int fewer_bones = 0;
   double fewer_bones_e_rms = 0;
   Eigen::MatrixXd bones_flat;
-  /// The rows the iterations ran on: 3P, or R < 3P (row_tolerance), and the E_RMS of what those R leave out (0 for
-  /// 3P; squared_error includes it).
+  /// The rows the iterations ran on: 3P, or R < 3P (row_tolerance), and the E_RMS of what those R leave out of
+  /// these vertices' trajectories (0 for 3P; squared_error includes it).
   int rows = 0;
   double left_out_e_rms = 0;
   std::vector<double> history;  ///< unweighted squared error after each iteration

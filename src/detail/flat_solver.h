@@ -8,8 +8,8 @@
 /// with the R rows Uᵀv'_i instead of the 3P rows v'_i, and with flats W̃ = W U (each handle's 4 by 3P block of
 /// transform columns times U; 4R by H in the Rig layout). For a flat inside U's span (W = W̃Uᵀ) the local step is
 /// the same (Q_i and ℓ_i are), and every error it reports is the full one (|v'_i|² − |Uᵀv'_i|² included); the
-/// global step is the full one projected onto the span. So the iterations cost R/3P of the pose-dependent work and
-/// reach at least the full optimum plus the energy that U leaves out.
+/// global step is the full one projected onto the span. So the iterations cost R/3P of the pose-dependent work, and
+/// the best flat inside the span is at most the energy that U leaves out worse than the full optimum.
 
 #include <hyperskin/types.h>
 

@@ -98,19 +98,29 @@ TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors) {
   std::vector<int> sample;
   if (n > kMaxTrajectoryVertices) sample = stratified_sample(n, kMaxTrajectoryVertices);
   result.sampled = sample.empty() ? n : static_cast<int>(sample.size());
-  // One symmetric rank update per block of vertices (the lower triangle: half a product's arithmetic), in parallel.
-  Eigen::MatrixXd lower = parallel_block_sum<Eigen::MatrixXd>(
-      result.sampled, kVertexBlock, [&] { return Eigen::MatrixXd::Zero(rows, rows).eval(); },
-      [&](int b, int e, Eigen::MatrixXd& out) {
-        if (sample.empty()) {
-          out.selfadjointView<Eigen::Lower>().rankUpdate(poses.middleCols(b, e - b));
-          return;
-        }
-        Eigen::MatrixXd block(rows, e - b);
-        for (int k = b; k < e; ++k) block.col(k - b) = poses.col(sample[k]);
-        out.selfadjointView<Eigen::Lower>().rankUpdate(block);
-      });
-  result.matrix = lower.selfadjointView<Eigen::Lower>();
+  // Symmetric rank updates (the lower triangle: half a product's arithmetic) over a fixed number of parts, summed in
+  // order: the same result for any thread count, and a bounded number of 3P by 3P partial sums in memory.
+  constexpr int kParts = 4;
+  std::vector<Eigen::MatrixXd> parts(kParts);
+#pragma omp parallel for schedule(static, 1)
+  for (int part = 0; part < kParts; ++part) {
+    const int b = static_cast<int>(static_cast<long long>(result.sampled) * part / kParts);
+    const int e = static_cast<int>(static_cast<long long>(result.sampled) * (part + 1) / kParts);
+    parts[part] = Eigen::MatrixXd::Zero(rows, rows);
+    Eigen::MatrixXd block;
+    for (int s = b; s < e; s += kVertexBlock) {
+      const int t = std::min(e, s + kVertexBlock);
+      if (sample.empty()) {
+        parts[part].selfadjointView<Eigen::Lower>().rankUpdate(poses.middleCols(s, t - s));
+        continue;
+      }
+      block.resize(rows, t - s);
+      for (int k = s; k < t; ++k) block.col(k - s) = poses.col(sample[k]);
+      parts[part].selfadjointView<Eigen::Lower>().rankUpdate(block);
+    }
+  }
+  for (int part = 1; part < kParts; ++part) parts[0] += parts[part];
+  result.matrix = parts[0].selfadjointView<Eigen::Lower>();
   const Eigen::MatrixXd& gram = result.matrix;
   if (vectors) {
     add_eigenvectors(result);
@@ -152,8 +162,11 @@ BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::Mat
   // 7 fits above E_RMS 1e-3 against 3). The homogeneous row (1 for every vertex) is one more row and column of the
   // Gram matrix, and its part of c_i is U's last row.
   Eigen::MatrixXd span;
-  if (shared && shared->vectors.size() > 0 && !homogeneous_row) {
-    span = shared->vectors.rightCols(width);
+  if (shared && !homogeneous_row) {
+    span = shared->vectors.size() > 0
+               ? Eigen::MatrixXd(shared->vectors.rightCols(width))
+               : Eigen::MatrixXd(
+                     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(shared->matrix).eigenvectors().rightCols(width));
   } else if (rows <= 1024) {
     Eigen::MatrixXd gram(rows, rows);
     gram.topLeftCorner(pose_rows, pose_rows).noalias() = summed * summed.transpose();

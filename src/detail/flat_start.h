@@ -74,8 +74,8 @@ struct BlendCoordinates {
 /// @param[in] homogeneous_row  use the trajectories with one more row, 1 for every vertex (the transforms' fourth
 ///            row (0, 0, 0, 1), which Σw = 1 reproduces): a bone whose translation is zero in every pose spans 3
 ///            dimensions of the poses alone, 4 with it. Then rows = 3P + 1 (else 3P) above.
-/// @param[in] gram   optional: trajectory_gram(poses) with its eigenvectors, computed once elsewhere (read only
-///            without the homogeneous row)
+/// @param[in] gram   optional: trajectory_gram(poses), computed once elsewhere (read only without the homogeneous
+///            row; its eigenvectors if it has them, else the eigensolve of its matrix)
 BlendCoordinates blend_coordinates(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int handles,
                                    bool homogeneous_row = false, const TrajectoryGram* gram = nullptr);
 
