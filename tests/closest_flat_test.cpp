@@ -26,6 +26,16 @@ SyntheticAnimation noisy_tube(double noise) {
   return make_synthetic_animation(so);
 }
 
+/// 8 bones and 40 poses: the trajectories span 32 of their 120 dimensions (reduced rows).
+SyntheticAnimation eight_bone_tube(int rings, double noise) {
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 40;
+  so.rings = rings;
+  so.noise = noise;
+  return make_synthetic_animation(so);
+}
+
 /// 4 by N: the rest positions as columns, with a row of ones.
 Eigen::MatrixXd homogeneous_rest(const Animation& a) {
   Eigen::MatrixXd vbar(4, a.num_vertices());
@@ -396,12 +406,7 @@ TEST(ClosestFlat, ReducedRowsGiveTheSameLocalStepAndTheProjectedGlobalStep) {
 TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
   // 8 bones, 40 poses: the trajectories span 32 of their 120 dimensions, and a flat of 3 handles must leave out all
   // but 12 of them, so Step 2 runs on at most 32 rows (row_tolerance), at the error of the full rows.
-  SyntheticOptions so;
-  so.handles = 8;
-  so.poses = 40;
-  so.rings = 24;
-  so.noise = 1e-4;
-  const SyntheticAnimation s = make_synthetic_animation(so);
+  const SyntheticAnimation s = eight_bone_tube(24, 1e-4);
   const Animation& a = s.animation;
   const VertexTransformsResult t = estimate_vertex_transforms(a);
   ClosestFlatOptions converged;  // both fits run to convergence, so that their errors compare
@@ -425,7 +430,10 @@ TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
   EXPECT_NEAR(errors.sum(), reduced.squared_error, 1e-6 * reduced.squared_error);
 
   // An exact rig of 4 bones with many poses stays exact.
+  SyntheticOptions so;
   so.handles = 4;
+  so.poses = 40;
+  so.rings = 24;
   so.noise = 0;
   const SyntheticAnimation exact = make_synthetic_animation(so);
   const VertexTransformsResult te = estimate_vertex_transforms(exact.animation);
@@ -436,12 +444,7 @@ TEST(ClosestFlat, ReducedRowsOnManyPosesKeepTheErrorAndReportIt) {
 TEST(ClosestFlat, ReducedRowsFromTheCoarseLevelAreTheSameForOneAndTwoThreads) {
   // 4800 vertices: the directions come from the innermost coarse level's trajectories (2000 vertices), the energy
   // left out is checked on all, and every level runs on them.
-  SyntheticOptions so;
-  so.handles = 8;
-  so.poses = 40;
-  so.rings = 200;
-  so.noise = 1e-5;
-  const SyntheticAnimation s = make_synthetic_animation(so);
+  const SyntheticAnimation s = eight_bone_tube(200, 1e-5);
   const Animation& a = s.animation;
   ASSERT_FALSE(coarse_vertices(a.num_vertices(), a.num_poses(), 2000, 5).empty());
   const VertexTransformsResult t = estimate_vertex_transforms(a);
