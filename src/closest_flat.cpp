@@ -198,15 +198,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     const std::vector<int> innermost = picked.empty()
                                            ? std::vector<int>()
                                            : innermost_coarse_vertices(n, P, options.subsample_vertices, handles);
-    if (innermost.empty()) {
-      own.gram = detail::trajectory_gram(animation.poses, false);
-      own.gram_level = n;
-    } else {
-      Eigen::MatrixXd gathered(animation.poses.rows(), innermost.size());
-      for (size_t k = 0; k < innermost.size(); ++k) gathered.col(k) = animation.poses.col(innermost[k]);
-      own.gram = detail::trajectory_gram(gathered, false);
-      own.gram_level = static_cast<int>(innermost.size());
-    }
+    own.gram = detail::trajectory_gram(animation.poses, innermost);
+    own.gram_level = innermost.empty() ? n : static_cast<int>(innermost.size());
     choose_rows(own, handles, options.row_tolerance);
   }
   // The energy left out, over all vertices: above a sampled Gram matrix's bound (scaled) by more than 4·tolerance²,
@@ -220,7 +213,6 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       own.basis = Eigen::MatrixXd();
       return FlatSolver(animation, handles);
     }
-    result.left_out_e_rms = e_rms(left_out);
     report("kept " + std::to_string(own.basis.cols()) + " of the trajectories' " + std::to_string(pose_rows) +
                " principal directions; the others hold",
            -1, left_out);
@@ -228,7 +220,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   }();
   const RowReduction& rows = reduction ? *reduction : own;
   result.rows = solver.reduced() ? static_cast<int>(rows.basis.cols()) : pose_rows;
-  if (reduction && solver.reduced()) result.left_out_e_rms = e_rms(std::max(solver.left_out_energy(), 0.0));
+  if (solver.reduced()) result.left_out_e_rms = e_rms(std::max(solver.left_out_energy(), 0.0));
   // The Gram matrix, where it is this level's (for the blend start).
   const detail::TrajectoryGram* level_gram = rows.gram && rows.gram_level == n ? &*rows.gram : nullptr;
   const bool weighted = options.weight_by_min_singular;

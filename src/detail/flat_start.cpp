@@ -92,12 +92,17 @@ int distinct_rows(const Eigen::MatrixXd& m) {
 
 }  // namespace
 
-TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors) {
-  const int n = static_cast<int>(poses.cols()), rows = static_cast<int>(poses.rows());
+TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, const std::vector<int>& vertices) {
+  const int rows = static_cast<int>(poses.rows());
+  const int count = vertices.empty() ? static_cast<int>(poses.cols()) : static_cast<int>(vertices.size());
   TrajectoryGram result;
-  std::vector<int> sample;
-  if (n > kMaxTrajectoryVertices) sample = stratified_sample(n, kMaxTrajectoryVertices);
-  result.sampled = sample.empty() ? n : static_cast<int>(sample.size());
+  std::vector<int> sample = vertices;  // the columns summed; empty: 0 .. count − 1
+  if (count > kMaxTrajectoryVertices) {
+    const std::vector<int> picked = stratified_sample(count, kMaxTrajectoryVertices);
+    sample.resize(picked.size());
+    for (size_t k = 0; k < picked.size(); ++k) sample[k] = vertices.empty() ? picked[k] : vertices[picked[k]];
+  }
+  result.sampled = sample.empty() ? count : static_cast<int>(sample.size());
   // Symmetric rank updates (the lower triangle: half a product's arithmetic) over a fixed number of parts, summed in
   // order: the same result for any thread count, and a bounded number of 3P by 3P partial sums in memory.
   constexpr int kParts = 4;
@@ -121,12 +126,7 @@ TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors) {
   }
   for (int part = 1; part < kParts; ++part) parts[0] += parts[part];
   result.matrix = parts[0].selfadjointView<Eigen::Lower>();
-  const Eigen::MatrixXd& gram = result.matrix;
-  if (vectors) {
-    add_eigenvectors(result);
-  } else {
-    result.values = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(gram, Eigen::EigenvaluesOnly).eigenvalues();
-  }
+  result.values = Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(result.matrix, Eigen::EigenvaluesOnly).eigenvalues();
   return result;
 }
 

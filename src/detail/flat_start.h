@@ -32,11 +32,14 @@ struct TrajectoryGram {
 /// Most vertices whose trajectories trajectory_gram sums (a stratified sample beyond).
 inline constexpr int kMaxTrajectoryVertices = 16384;
 
-/// @param[in] poses    3P by N deformed positions (3P ≤ 1024: beyond, blend_coordinates uses randomized subspace
-///                     iteration instead)
-/// @param[in] vectors  also the eigenvectors (the eigenvalues alone cost a third: 0.04 s against 0.12 s at 3P = 612)
-TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, bool vectors);
-/// Adds the eigenvectors to a trajectory_gram computed without them.
+/// The Gram matrix and its eigenvalues (no eigenvectors: the eigenvalues alone cost a third, 0.04 s against 0.12 s
+/// at 3P = 612).
+/// @param[in] poses     3P by N deformed positions (3P ≤ 1024: beyond, blend_coordinates uses randomized subspace
+///                      iteration instead)
+/// @param[in] vertices  the vertices whose trajectories are summed (a stratified sample of them beyond
+///                      kMaxTrajectoryVertices); empty: all N
+TrajectoryGram trajectory_gram(const Eigen::MatrixXd& poses, const std::vector<int>& vertices);
+/// Adds the eigenvectors to a trajectory_gram.
 void add_eigenvectors(TrajectoryGram& gram);
 
 /// What blend_coordinates finds.
