@@ -8,6 +8,7 @@
 #include <cmath>
 #include <memory>
 
+#include "detail/anderson.h"
 #include "detail/refiner.h"
 #include "detail/skinning_systems.h"
 
@@ -17,6 +18,13 @@ using detail::Refiner;
 
 /// Most Gauss–Newton steps for the rigid points of the flat (Refiner::rotations_in_span).
 constexpr int kSpanRounds = 50;
+/// With a limit K: the passes that place the handles first are max_iterations / kPlacementShare at most.
+constexpr int kPlacementShare = 4;
+/// With a limit K: the weight step chooses each vertex's K handles on the first kFirstSelections passes of the
+/// limited phase and on every kSelectionPeriod-th after them; the others keep the supports (Refiner::weights).
+constexpr int kFirstSelections = 5, kSelectionPeriod = 3;
+/// Differences that the Anderson-accelerated passes keep.
+constexpr int kAndersonMemory = 3;
 
 void validate(const RefineOptions& options) {
   validate_declared(options);
@@ -57,7 +65,8 @@ void solve_weights(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, co
 
 Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& weights) {
-  const int n = static_cast<int>(rest.rows()), P = static_cast<int>(poses.rows() / 3), H = static_cast<int>(weights.cols());
+  const int n = static_cast<int>(rest.rows()), P = static_cast<int>(poses.rows() / 3),
+            H = static_cast<int>(weights.cols());
   if (rest.cols() != 3 || poses.cols() != n || poses.rows() != 3 * P || weights.rows() != n || H < 1)
     throw Error(ErrorCode::InvalidArgument, "solve_transforms: the sizes of rest, poses and weights disagree");
   // Centred rest positions: T' acts on v − c, so T = [A | t' − A c].
@@ -129,31 +138,63 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     objective = refiner->objective();
   }
 
-  // Passes until convergence, `budget` of them at most, each one also tried extrapolated: the state moved on along
-  // the pass's own change, x + step·(x_pass − x), kept when its objective is lower than the pass's (as in Step 2;
-  // measured on horse-gallop H=30 rigid K=4 after 50 limited passes: 1.165 against 1.172 without). Returns the passes
-  // run.
+  // Passes until convergence, `budget` of them at most. Returns the passes run. Each pass solves the transforms given
+  // the weights, then the weights given the transforms (and the rest positions), and is accelerated in one of two ways:
+  // - extrapolation: the state moved on along the pass's own change, x + step·(x_pass − x), kept when its objective
+  //   is lower than the pass's (as in Step 2; measured on horse-gallop H=30 rigid K=4 after 50 limited passes: 1.165
+  //   against 1.172 without);
+  // - Anderson acceleration (detail/anderson.h) of the map from transforms to the next pass's transforms, where the
+  //   weights are unlimited and the passes many (the handles' placement before a limit K, a rigid refinement): the
+  //   weights are solved for the accelerated transforms and kept when the objective falls below the last state's,
+  //   else for the pass's own (one more weight step; the history goes on, as in Peng et al.: measured on
+  //   horse-gallop H=30 rigid K=4 and K=8, E_RMS 1.127 and 0.761 against 1.153 and 0.770 with a fresh history).
+  // With a limit K, the weight step chooses every vertex's K handles only on every kSelectionPeriod-th pass (and the
+  // first kFirstSelections); the passes between keep the supports and re-solve the weights on them.
+  enum class Acceleration { extrapolation, anderson };
   double step = 1.2;
-  auto run_passes = [&](int budget, std::vector<double>& history, bool extrapolate, const char* name, int first) {
+  auto run_passes = [&](int budget, std::vector<double>& history, Acceleration acceleration, const char* name,
+                        int first) {
     double current = objective;
     history.push_back(current);
     int passes = 0;
+    detail::Anderson anderson(kAndersonMemory);
     for (int it = 1; it <= budget && !stop && !refiner->exact(current); ++it) {  // (none once the fit is exact)
       auto before = std::make_unique<Refiner>(*refiner);
       if (options.rigid)
         refiner->rigid_transforms();
       else
         refiner->affine_transforms();
-      refiner->weights();
-      if (options.solve_rest) refiner->rest_positions();
-      double next = refiner->objective();
+      const bool keep_supports = it > kFirstSelections && it % kSelectionPeriod != 0;
+      double next = 0;
+      bool accelerated = false;
+      if (acceleration == Acceleration::anderson) {
+        const Eigen::MatrixXd image = refiner->transforms();
+        const Eigen::VectorXd x = anderson.next(before->transforms().reshaped(), image.reshaped());
+        if (x.size() > 0) {
+          refiner->set_transforms(x.reshaped(image.rows(), image.cols()));
+          if (options.rigid) refiner->project_to_rotations();
+          refiner->weights(keep_supports);
+          if (options.solve_rest) refiner->rest_positions();
+          next = refiner->objective();
+          accelerated = next < current;
+          if (!accelerated) {  // back to the pass's own transforms, from the weights before
+            refiner = std::make_unique<Refiner>(*before);
+            refiner->set_transforms(image);
+          }
+        }
+      }
+      if (!accelerated) {
+        refiner->weights(keep_supports);
+        if (options.solve_rest) refiner->rest_positions();
+        next = refiner->objective();
+      }
       passes = it;
       if (!(next <= current)) {  // rounding can make a converged pass a hair worse: keep the better state
         refiner = std::move(before);
         history.push_back(current);  // one entry per pass, as RefineResult::history promises
         break;
       }
-      if (extrapolate) {  // `before` becomes the extrapolated state (it is not needed any more)
+      if (acceleration == Acceleration::extrapolation) {  // `before` becomes the extrapolated state
         before->extrapolate_past(*refiner, step);
         const double tried = before->objective();
         if (tried < next) {
@@ -176,7 +217,8 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   report("start", 0, objective);
   int passes = 0;
   if (limited) {
-    passes = run_passes(options.max_iterations / 2, result.placement_history, false, "placing the handles: pass ", 0);
+    passes = run_passes(options.max_iterations / kPlacementShare, result.placement_history, Acceleration::anderson,
+                        "placing the handles: pass ", 0);
     // Then the limit, from the better of two starts: the current transforms, and rigid motions re-fitted to the
     // clusters of the vertices' largest weights. Measured on horse-gallop H=30 K=4: rigid, after 20 placement passes,
     // E_RMS 2.27 against 2.49 at the start and 1.23 after 30 more passes; affine (whose dense transforms are Step 3's
@@ -192,7 +234,9 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     if (kept_objective <= objective) refiner = std::move(kept), objective = kept_objective;
     report("at most " + std::to_string(K) + " influences", passes, objective);
   }
-  passes += run_passes(options.max_iterations - passes, result.history, true, "pass ", passes);
+  passes +=
+      run_passes(options.max_iterations - passes, result.history,
+                 options.rigid && !limited ? Acceleration::anderson : Acceleration::extrapolation, "pass ", passes);
   result.iterations = passes;
   result.stopped_early = stop;
   result.rig = refiner->rig(options.solve_rest);

@@ -14,7 +14,10 @@
 #include <filesystem>
 #include <numeric>
 
+#include "detail/anderson.h"
 #include "detail/refiner.h"
+#include "detail/simplex_qp.h"
+#include "detail/skinning_systems.h"
 #include "test_util.h"
 
 using namespace hyperskin;
@@ -137,6 +140,69 @@ TEST(Refine, PairSumsMatchTheirDefinitionForDenseAndSparseWeights) {
   }
 }
 
+// Anderson acceleration (detail/anderson.h) on a linear map x ← Mx + b whose M has three distinct eigenvalues near 1:
+// with three differences it reaches the fixed point in a few steps, where the plain iteration has barely moved.
+TEST(Refine, AndersonAccelerationReachesALinearFixedPointInAFewSteps) {
+  const int d = 40;
+  const Eigen::MatrixXd basis = Eigen::MatrixXd::Random(d, d) + 4 * Eigen::MatrixXd::Identity(d, d);
+  Eigen::VectorXd eigenvalues(d);
+  for (int k = 0; k < d; ++k) eigenvalues(k) = k % 3 == 0 ? 0.99 : k % 3 == 1 ? 0.95 : 0.9;
+  const Eigen::MatrixXd m = basis * eigenvalues.asDiagonal() * basis.inverse();
+  const Eigen::VectorXd b = Eigen::VectorXd::Random(d);
+  const Eigen::VectorXd fixed = (Eigen::MatrixXd::Identity(d, d) - m).partialPivLu().solve(b);
+  detail::Anderson anderson(3);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(d), plain = x;
+  int accelerated = 0;
+  for (int it = 0; it < 10; ++it) {
+    const Eigen::VectorXd image = m * x + b, next = anderson.next(x, image);
+    accelerated += next.size() > 0;
+    x = next.size() > 0 ? next : image;
+    plain = m * plain + b;
+  }
+  EXPECT_EQ(accelerated, 9);  // all but the first (no history yet)
+  EXPECT_LT((x - fixed).norm(), 1e-8 * fixed.norm());
+  EXPECT_GT((plain - fixed).norm(), 0.5 * fixed.norm());
+}
+
+// The limited passes between two choices of the K handles keep every vertex's support and solve its weights on it:
+// the simplex QP on the support with the vertex's full Q and ℓ (VertexSystems::vertex_on fills only those entries).
+TEST(Refine, KeepingTheSupportsSolvesEachVertexsQpOnItsSupport) {
+  const SyntheticAnimation s = tube(6, 0.1, 1e-3);
+  const Animation& a = s.animation;
+  const int n = a.num_vertices(), H = 6;
+  RefineOptions o;
+  o.max_influences = 2;
+  detail::Refiner refiner(a, unrefined_rig(a, H), o);
+  refiner.weights();  // chooses the supports
+  refiner.affine_transforms();
+  const Eigen::MatrixXd chosen = refiner.rig(false).weights;
+  const double before = refiner.objective();
+  refiner.weights(true);
+  const Eigen::MatrixXd kept = refiner.rig(false).weights;
+  EXPECT_LE(refiner.objective(), before);
+  expect_valid_weights(kept);
+  Eigen::MatrixXd vbar(4, n), q_all, l_all;
+  vbar.topRows(3) = a.rest.transpose();
+  vbar.row(3).setOnes();
+  const detail::VertexSystems systems(refiner.transforms());
+  systems.compute(vbar, a.poses, 0, n, q_all, l_all);
+  int changed = 0;
+  for (int i = 0; i < n; ++i) {
+    std::vector<int> support;
+    for (int j = 0; j < H; ++j)
+      if (chosen(i, j) > 0) support.push_back(j);
+    for (int j = 0; j < H; ++j)
+      ASSERT_FALSE(kept(i, j) > 0 && !(chosen(i, j) > 0)) << "vertex " << i << " gained handle " << j;
+    const Eigen::MatrixXd q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(i).data(), H, H);
+    const Eigen::VectorXd l = l_all.col(i);
+    Eigen::VectorXd w = chosen.row(i).transpose();
+    detail::simplex_qp(q, l, support, w);
+    EXPECT_LT((w - kept.row(i).transpose()).cwiseAbs().maxCoeff(), 1e-9) << "vertex " << i;
+    changed += (kept.row(i) - chosen.row(i)).cwiseAbs().maxCoeff() > 1e-9;
+  }
+  EXPECT_GT(changed, n / 10);  // the new transforms moved the weights (not a pass that did nothing)
+}
+
 TEST(Refine, DensePassesNeverRaiseTheErrorAndStartFromStepThree) {
   const SyntheticAnimation s = tube(5, 0.1, 2e-3);
   const Rig start = unrefined_rig(s.animation, 5);
@@ -201,7 +267,7 @@ TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
   expect_rigid(r.rig);
   expect_monotone(r.history);
   expect_monotone(r.placement_history);
-  EXPECT_EQ(r.placement_history.size(), 6u);  // half of the passes, and the start
+  EXPECT_EQ(r.placement_history.size(), 3u);  // a quarter of the passes (10 / 4), and the start
   EXPECT_LE(max_nonzeros(r.rig.weights), 2);
 }
 

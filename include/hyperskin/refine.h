@@ -11,11 +11,18 @@
 ///      (a greedy colouring of the mesh graph), so that each update sees its neighbours' latest weights;
 ///   3. with `solve_rest`, every vertex's rest position given the weights and transforms (a 3 by 3 solve).
 /// Every step is an exact minimisation of the same objective (the weight step always includes the current weights'
-/// support among its candidates), so no pass can raise it. After each pass an extrapolated state (the pass's change,
-/// lengthened by an adaptive factor, projected back onto the constraints) replaces the pass's result when its
-/// objective is lower.
-/// With max_influences = K, the first half of the passes place the handles without the limit (a sparse limit
-/// from the start locks the handles in early), then the limit applies; each phase is monotone on its own.
+/// support among its candidates), so no pass can raise it. Passes are accelerated, and an accelerated state replaces
+/// the pass's own only where its objective is lower: where the weights are unlimited and the transforms rigid (and
+/// while the handles are placed before a limit K) by Anderson acceleration of the transforms (the weights solved for
+/// the accelerated transforms), elsewhere by extrapolation (the pass's change lengthened by an adaptive factor and
+/// projected back onto the constraints).
+/// With max_influences = K, the first quarter of the passes place the handles without the limit (a sparse limit
+/// from the start locks the handles in early), then the limit applies; each phase is monotone on its own. In the
+/// limited phase the K handles of every vertex are chosen on its first 5 passes and every third one after them; the
+/// passes between keep each vertex's support and solve its weights on it (a choice costs a dozen QPs per vertex;
+/// re-solving on the support one small one). Measured alone (one run each, `--rigid`, the seventeenth session's
+/// passes otherwise): horse-gallop H=30 K=4 E_RMS 1.140 against 1.163 in 82 % of the refinement's time, K=8 0.798
+/// against 0.810 in 66 %, pcow H=18 K=4 5.338 against 5.354 in 87 %.
 
 #include <hyperskin/options.h>
 #include <hyperskin/progress.h>
@@ -33,7 +40,7 @@ struct RefineOptions {
   /// bounding-box diagonal (E_RMS 2e-6).
   double relative_tolerance = 1e-3;
   /// K: at most K non-zero weights per vertex (engines take 4 or 8). 0, or K ≥ H, = no limit. The first
-  /// max_iterations / 2 passes (or fewer, if they converge) run without the limit, to place the handles (a limit from
+  /// max_iterations / 4 passes (or fewer, if they converge) run without the limit, to place the handles (a limit from
   /// the start locks them in early); then the weights are limited to K, from the better of the current transforms and
   /// rigid motions re-fitted to the clusters of each vertex's largest weight.
   int max_influences = 0;

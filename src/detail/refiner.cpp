@@ -344,10 +344,11 @@ void Refiner::rigid_transforms() {
   });
 }
 
-void Refiner::weights() {
+void Refiner::weights(bool keep_supports) {
   const VertexSystems systems(transforms_);
   const int K = options_.max_influences;
   const bool limited = K > 0 && K < H_;
+  keep_supports = keep_supports && limited;
   // With a limit, every vertex's unconstrained solution is kept as the next pass's start for it (see
   // solve_vertex_weights); the limited weights are a poor one.
   if (limited && dense_.cols() != n_) dense_ = coords_;
@@ -396,10 +397,11 @@ void Refiner::weights() {
         for (int i = b; i < e; ++i) dense += (coords_.col(i).array() > 0).all();
         if (2 * dense >= e - b) return lane_block(b, e);
       }
+      // Every vertex's Q and ℓ, for all handles (one product per block), or with keep_supports on its support alone.
       thread_local Eigen::MatrixXd q_all, l_all, vbar_g, poses_g;
-      if (contiguous) {
+      if (!keep_supports && contiguous) {
         systems.compute(vbar_, poses_, b, e, q_all, l_all);
-      } else {
+      } else if (!keep_supports) {
         vbar_g.resize(4, e - b);
         poses_g.resize(poses_.rows(), e - b);
         for (int k = b; k < e; ++k) {
@@ -410,16 +412,29 @@ void Refiner::weights() {
       }
       Eigen::MatrixXd q(H_, H_);
       Eigen::VectorXd l(H_), w(H_), none;
+      std::vector<int> support;
       for (int k = b; k < e; ++k) {
         const int i = members[k];
-        q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(k - b).data(), H_, H_);
-        l = l_all.col(k - b);
+        w = coords_.col(i);
+        if (keep_supports) {
+          support.clear();
+          for (int j = 0; j < H_; ++j)
+            if (w(j) > 0) support.push_back(j);
+          q.setZero();
+          l.setZero();
+          systems.vertex_on(vbar_.col(i), poses_.col(i), support, q, l);
+        } else {
+          q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(k - b).data(), H_, H_);
+          l = l_all.col(k - b);
+        }
         if (smooth_ > 0) {
           q.diagonal().array() += smooth_ * graph_.degree(i);
           for (int t = graph_.offsets[i]; t < graph_.offsets[i + 1]; ++t) l += smooth_ * coords_.col(graph_.neighbors[t]);
         }
-        w = coords_.col(i);
-        solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
+        if (keep_supports)
+          simplex_qp(q, l, support, w);
+        else
+          solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
       }
     });

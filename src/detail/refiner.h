@@ -58,8 +58,11 @@ class Refiner {
   /// even where Step 3's corners are not (no vertex moves with one bone alone), and this finds them from the corners.
   void rotations_in_span(int iterations);
   /// Weights given the transforms, colour by colour (one colour without smoothness), with at most max_influences
-  /// non-zeros per vertex.
-  void weights();
+  /// non-zeros per vertex. keep_supports (with a limit K only): each vertex's weights re-solved on its current
+  /// support, without choosing the K handles again (a small QP instead of the selection's dozen; never worse).
+  void weights(bool keep_supports = false);
+  /// The transforms, 12P by H.
+  const Eigen::MatrixXd& transforms() const { return transforms_; }
   /// Rest positions given the weights and transforms: per vertex Σ_p |L_p x + t_p − v'_p|², a 3 by 3 solve.
   void rest_positions();
 

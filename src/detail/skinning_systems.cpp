@@ -104,6 +104,22 @@ void VertexSystems::lane_affine_minimisers(const Eigen::MatrixXd& products, cons
   z -= lambda.matrix().asDiagonal() * v;
 }
 
+void VertexSystems::vertex_on(const Eigen::Vector4d& vbar_i, const Eigen::Ref<const Eigen::VectorXd>& pose_i,
+                              const std::vector<int>& handles, Eigen::MatrixXd& q, Eigen::VectorXd& l) const {
+  Eigen::Matrix<double, 10, 1> products;
+  for (int t = 0; t < 10; ++t) products(t) = vbar_i(pairs_[t].first) * vbar_i(pairs_[t].second);
+  for (size_t a = 0; a < handles.size(); ++a) {
+    const int j = handles[a];
+    for (size_t c = 0; c <= a; ++c) {
+      const int k = handles[c];
+      q(j, k) = q(k, j) = gram_t_.col(k * h_ + j).dot(products);
+    }
+    double value = 0;
+    for (int c = 0; c < 4; ++c) value += vbar_i(c) * wcat_.col(c * h_ + j).dot(pose_i);
+    l(j) = value;
+  }
+}
+
 void VertexSystems::vertex_matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const {
   q.resize(h_, h_);
   Eigen::Map<Eigen::VectorXd>(q.data(), h_ * h_).noalias() = gram_ * products.row(row).transpose();

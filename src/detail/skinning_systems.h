@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 #include <array>
 #include <utility>
+#include <vector>
 
 #include "lane_cholesky.h"
 #include "parallel.h"
@@ -59,6 +60,15 @@ class VertexSystems {
   /// @param[out] ridge   ε of every lane
   void lane_affine_minimisers(const Eigen::MatrixXd& products, const Eigen::MatrixXd& l_lanes, int first, double* q,
                               LaneRows& z, LaneValues& lambda, LaneValues& ridge) const;
+
+  /// One vertex's Q and ℓ on some of the handles only: the entries (j, k) of q and j of l for j, k in `handles`
+  /// (the others are left as they are). For weights that keep their support (K of H handles: K²/H² of Q's work).
+  /// @param[in]     vbar_i   4: the vertex's homogeneous rest position
+  /// @param[in]     pose_i   3P: its deformed positions
+  /// @param[in,out] q        H by H
+  /// @param[in,out] l        H
+  void vertex_on(const Eigen::Vector4d& vbar_i, const Eigen::Ref<const Eigen::VectorXd>& pose_i,
+                 const std::vector<int>& handles, Eigen::MatrixXd& q, Eigen::VectorXd& l) const;
 
   /// One vertex's Q (H by H) from its row of lane_inputs' products.
   void vertex_matrix(const Eigen::MatrixXd& products, int row, Eigen::MatrixXd& q) const;
