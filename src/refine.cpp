@@ -122,6 +122,7 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     // the corners' nearest rotations alone were not: E_RMS 0.0255 against 0.00015 on three separate tubes, 4 bones).
     auto polar = std::make_unique<Refiner>(*refiner);
     polar->rotations_in_span(kSpanRounds);
+    polar->harden_weights();  // (Step 3's dense weights are a slow start for this weight step: see harden_weights)
     polar->weights();
     polar->rigid_transforms();
     polar->weights();

@@ -441,6 +441,15 @@ void Refiner::weights(bool keep_supports) {
   }
 }
 
+void Refiner::harden_weights() {
+  for (int i = 0; i < n_; ++i) {
+    Eigen::Index j;
+    coords_.col(i).maxCoeff(&j);
+    coords_.col(i).setZero();
+    coords_(j, i) = 1.0;
+  }
+}
+
 void Refiner::rest_positions() {
   parallel_blocks(n_, kVertexBlock, [&](int b, int e) {
     const Eigen::MatrixXd blended = transforms_ * coords_.middleCols(b, e - b);  // 12P by block

@@ -63,6 +63,12 @@ class Refiner {
   void weights(bool keep_supports = false);
   /// The transforms, 12P by H.
   const Eigen::MatrixXd& transforms() const { return transforms_; }
+  /// Every vertex's weights become 1 on its largest weight (the first where several tie) and 0 elsewhere: the start
+  /// for a weight step whose optimum is sparse while the current weights are dense. The active set then grows from
+  /// one handle instead of dropping handles one by one from all H, each drop a new factorisation. Measured on
+  /// horse-gallop H=30, the weight step after the flat's rigid points (rotations_in_span) from Step 3's weights:
+  /// 0.26 → 0.016 s, the same objective to 6 digits.
+  void harden_weights();
   /// Rest positions given the weights and transforms: per vertex Σ_p |L_p x + t_p − v'_p|², a 3 by 3 solve.
   void rest_positions();
 
