@@ -11,11 +11,11 @@
 ///      (a greedy colouring of the mesh graph), so that each update sees its neighbours' latest weights;
 ///   3. with `solve_rest`, every vertex's rest position given the weights and transforms (a 3 by 3 solve).
 /// Every step is an exact minimisation of the same objective (the weight step always includes the current weights'
-/// support among its candidates), so no pass can raise it. Passes are accelerated, and an accelerated state replaces
-/// the pass's own only where its objective is lower: where the weights are unlimited and the transforms rigid (and
-/// while the handles are placed before a limit K) by Anderson acceleration of the transforms (the weights solved for
-/// the accelerated transforms), elsewhere by extrapolation (the pass's change lengthened by an adaptive factor and
-/// projected back onto the constraints).
+/// support among its candidates), so no pass can raise it. Passes are accelerated, never at the cost of monotonicity:
+/// where the weights are unlimited and the transforms rigid (and while the handles are placed before a limit K) by
+/// Anderson acceleration of the transforms (the weights solved for the accelerated transforms, kept where the
+/// objective falls below the last state's, else the pass's own), elsewhere by extrapolation (the pass's change
+/// lengthened by an adaptive factor and projected back onto the constraints, kept where it beats the pass).
 /// With max_influences = K, the first quarter of the passes place the handles without the limit (a sparse limit
 /// from the start locks the handles in early), then the limit applies; each phase is monotone on its own. In the
 /// limited phase the K handles of every vertex are chosen on its first 5 passes and every third one after them; the
