@@ -22,6 +22,10 @@ namespace hyperskin::detail {
 /// kept rigid refinements of exact rigs running all their passes at E_RMS 1e-8.
 constexpr double kExactDistance = 1e-9;
 
+/// The smallest squared error, as a fraction of Σ|v'_i|², that Refiner::weights reports from its quadratic forms
+/// (each vertex's wᵀQw − 2ℓᵀw + |v'_i|² keeps about 16 − 8 digits of it there); below, squared_error() skins.
+constexpr double kKnownErrorFloor = 1e-8;
+
 Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptions& options)
     : poses_(animation.poses),
       n_(animation.num_vertices()),
@@ -35,6 +39,7 @@ Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptio
   vbar_.topRows(3) = rest.transpose();
   vbar_.row(3).setOnes();
   diagonal_ = bounding_box_diagonal(animation.rest);
+  target_norms_ = poses_.colwise().squaredNorm().transpose();
   exact_objective_ = 3.0 * n_ * P_ * std::pow(kExactDistance * diagonal_, 2);
   // λ = 1: a unit weight jump across one edge costs an E_RMS of 1 at one vertex, 3P · (diag/2000)².
   smooth_ = options.smoothness * 3.0 * P_ * diagonal_ * diagonal_ / 4e6;
@@ -48,9 +53,12 @@ Refiner::Refiner(const Animation& animation, const Rig& start, const RefineOptio
 }
 
 double Refiner::squared_error() const {
+  if (known_error_ >= 0) return known_error_;
   // A block of mostly non-zero weights is skinned by the shared kernel (one matrix product); a sparse one vertex by
-  // vertex over its non-zero weights only (the transforms applied to v̄_i first, then blended): with K influences
-  // that is K/H of the dense work.
+  // vertex over its non-zero weights only: with K influences that is K/H of the dense work. There the transforms are
+  // 3P by 4H (column a·H + j: row a of handle j's 3 by 4 in every pose), so that a vertex costs 4K contiguous
+  // multiply-adds over 3P rows (the 4 by 3P layout of a handle's column made them 3P dot products of length 4).
+  const Eigen::MatrixXd columns = stacked_transforms(transforms_).transpose();
   return parallel_block_sum<double>(
       n_, kVertexBlock, [] { return 0.0; },
       [&](int b, int e, double& out) {
@@ -65,16 +73,13 @@ double Refiner::squared_error() const {
         thread_local Eigen::VectorXd skinned;  // kept from block to block
         skinned.resize(rows);
         for (int i = b; i < e; ++i) {
-          skinned.setZero();
-          const Eigen::Vector4d v = vbar_.col(i);
+          skinned = -poses_.col(i);
           for (int j = 0; j < H_; ++j) {
             const double w = coords_(j, i);
             if (w == 0) continue;
-            // Handle j's transforms as 4 by 3P: column r is row r of every pose's 3 by 4.
-            const Eigen::Map<const Eigen::Matrix<double, 4, Eigen::Dynamic>> t(transforms_.col(j).data(), 4, rows);
-            skinned.noalias() += t.transpose() * (w * v);
+            for (int a = 0; a < 4; ++a) skinned.noalias() += (w * vbar_(a, i)) * columns.col(a * H_ + j);
           }
-          out += (skinned - poses_.col(i)).squaredNorm();
+          out += skinned.squaredNorm();
         }
       });
 }
@@ -91,6 +96,7 @@ double Refiner::smoothness_term() const {
 double Refiner::e_rms() const { return e_rms_from_squared_error(squared_error(), n_, P_, diagonal_); }
 
 void Refiner::affine_transforms() {
+  known_error_ = -1;
   std::vector<int> free, locked;
   for (int j = 0; j < H_; ++j) (j < static_cast<int>(locked_.size()) && locked_[j] ? locked : free).push_back(j);
   if (locked.empty()) {
@@ -107,12 +113,14 @@ void Refiner::affine_transforms() {
 }
 
 void Refiner::project_to_rotations() {
+  known_error_ = -1;
   for (int j = 0; j < H_; ++j)
     for (int p = 0; p < P_ && !(j < static_cast<int>(locked_.size()) && locked_[j]); ++p)
       set_transform_at(transforms_, p, j, nearest_rotation(transform_at(transforms_, p, j).leftCols<3>()));
 }
 
 void Refiner::rotations_in_span(int iterations) {
+  known_error_ = -1;
   // The linear parts as columns, lin(9p + 3c + r, j) = L_pj(r, c); a point of the span has affine coordinates a
   // (Σ a = 1) and linear parts L_p(a) = Σ_j a_j L_pj. Its distance to the rigid motions is f(a) = Σ_p |L_p(a) − R_p|²
   // with R_p the nearest rotation, i.e. Σ_p |S_p − I|² with L_p = R_p S_p the polar decomposition. Gauss–Newton on
@@ -192,6 +200,7 @@ void Refiner::rotations_in_span(int iterations) {
 }
 
 void Refiner::rigid_start(int rounds, bool from_weights) {
+  known_error_ = -1;
   std::vector<int> label(n_);
   if (from_weights) {
     for (int i = 0; i < n_; ++i) {
@@ -314,6 +323,7 @@ PairSums pair_sums(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, co
 }
 
 void Refiner::rigid_transforms() {
+  known_error_ = -1;
   // Handle j's Procrustes problem needs, per pose, S_j = Σ_i (v'_i − rec_i) x_iᵀ with x_i = W(i,j) v̄_i and rec_i the
   // current reconstruction. Expanding rec_i = Σ_k W(i,k) T_k v̄_i gives S_j = B_j − Σ_k T_k C_kj, with
   //   B_j = Σ_i v'_i x_iᵀ (3 by 4, per pose)  and  C_kj = Σ_i W(i,k) W(i,j) v̄_i v̄_iᵀ (4 by 4, the same for all poses),
@@ -345,7 +355,13 @@ void Refiner::rigid_transforms() {
 }
 
 void Refiner::weights(bool keep_supports) {
+  known_error_ = -1;
   const VertexSystems systems(transforms_);
+  // Each vertex's squared error comes with its weights: wᵀQw − 2ℓᵀw + |v'_i|² (without smoothness, whose terms are
+  // in Q and ℓ), so that the objective after this step costs no pass over the animation (it was 19 % of a
+  // horse-gallop `--rigid -K 4` run's limited passes).
+  const bool track = smooth_ == 0;
+  Eigen::VectorXd errors(track ? n_ : 0);
   const int K = options_.max_influences;
   const bool limited = K > 0 && K < H_;
   keep_supports = keep_supports && limited;
@@ -378,6 +394,8 @@ void Refiner::weights(bool keep_supports) {
         // Refine.WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint under clang; the active set handles those.)
         if (z.row(k).allFinite() && z.row(k).minCoeff() >= 0 && std::abs(z.row(k).sum() - 1.0) <= 1e-9) {
           coords_.col(i) = z.row(k).transpose();
+          // zᵀQz − 2ℓᵀz with (Q + εI) z = ℓ − λ1 and 1ᵀz = 1 (as in Step 2's local step).
+          errors(i) = -l.row(g + k).dot(z.row(k)) - lambda(k) - ridge(k) * z.row(k).squaredNorm();
           continue;
         }
         systems.vertex_matrix(products, g + k, qi);
@@ -385,6 +403,7 @@ void Refiner::weights(bool keep_supports) {
         w = coords_.col(i);
         solve_vertex_weights(qi, li, 0, all, w, Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
+        errors(i) = qp_value(qi, li, w);
       }
     }
   };
@@ -436,12 +455,20 @@ void Refiner::weights(bool keep_supports) {
         else
           solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
+        if (track) errors(i) = qp_value(q, l, w);
       }
     });
   }
+  if (!track) return;
+  // Summed in vertex order (the same for any thread count). Where the error is tiny against |v'|² the difference
+  // above loses its digits: there squared_error() skins again.
+  double total = 0;
+  for (int i = 0; i < n_; ++i) total += std::max(errors(i) + target_norms_(i), 0.0);
+  if (std::isfinite(total) && total >= kKnownErrorFloor * target_norms_.sum()) known_error_ = total;
 }
 
 void Refiner::harden_weights() {
+  known_error_ = -1;
   for (int i = 0; i < n_; ++i) {
     Eigen::Index j;
     coords_.col(i).maxCoeff(&j);
@@ -451,6 +478,7 @@ void Refiner::harden_weights() {
 }
 
 void Refiner::rest_positions() {
+  known_error_ = -1;
   parallel_blocks(n_, kVertexBlock, [&](int b, int e) {
     const Eigen::MatrixXd blended = transforms_ * coords_.middleCols(b, e - b);  // 12P by block
     for (int i = b; i < e; ++i) {
@@ -473,6 +501,7 @@ void Refiner::rest_positions() {
 }
 
 void Refiner::extrapolate_past(const Refiner& after, double step) {
+  known_error_ = -1;
   transforms_ = transforms_ + step * (after.transforms_ - transforms_);
   if (options_.rigid) project_to_rotations();
   parallel_blocks(n_, kVertexBlock, [&](int b, int e) {

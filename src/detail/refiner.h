@@ -87,7 +87,10 @@ class Refiner {
 
   void set_max_influences(int k) { options_.max_influences = k; }
   /// Replaces the transforms (12P by H), for a caller that solves them itself (skeleton.cpp).
-  void set_transforms(const Eigen::MatrixXd& transforms) { transforms_ = transforms; }
+  void set_transforms(const Eigen::MatrixXd& transforms) {
+    transforms_ = transforms;
+    known_error_ = -1;
+  }
   /// Handles whose transforms the transform steps keep (H flags; empty = none): affine_transforms solves the others
   /// for what the locked ones leave, rigid_transforms and project_to_rotations skip them.
   void set_locked(std::vector<char> locked) { locked_ = std::move(locked); }
@@ -104,6 +107,9 @@ class Refiner {
   Eigen::MatrixXd vbar_;        // 4 by N homogeneous rest positions
   Eigen::MatrixXd dense_;       // H by N: with a limit K, each vertex's last unconstrained weights (else empty)
   double exact_objective_ = 0;  // see exact()
+  Eigen::VectorXd target_norms_;  // N: |v'_i|²
+  // squared_error() of the current state where the last weight step found it (else −1): see weights().
+  double known_error_ = -1;
   double diagonal_ = 0;  // of the animation's rest pose, for E_RMS
   double smooth_ = 0;    // λ_s in the objective's units
   Graph graph_;
