@@ -401,9 +401,8 @@ void Refiner::weights(bool keep_supports) {
         systems.vertex_matrix(products, g + k, qi);
         li = l.row(g + k).transpose();
         w = coords_.col(i);
-        solve_vertex_weights(qi, li, 0, all, w, Eigen::Ref<Eigen::VectorXd>(none));
+        errors(i) = solve_vertex_weights(qi, li, 0, all, w, Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
-        errors(i) = qp_value(qi, li, w);
       }
     }
   };
@@ -450,12 +449,12 @@ void Refiner::weights(bool keep_supports) {
           q.diagonal().array() += smooth_ * graph_.degree(i);
           for (int t = graph_.offsets[i]; t < graph_.offsets[i + 1]; ++t) l += smooth_ * coords_.col(graph_.neighbors[t]);
         }
-        if (keep_supports)
-          simplex_qp(q, l, support, w);
-        else
-          solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
+        const double value =
+            keep_supports
+                ? simplex_qp(q, l, support, w)
+                : solve_vertex_weights(q, l, K, all, w, limited ? dense_.col(i) : Eigen::Ref<Eigen::VectorXd>(none));
         coords_.col(i) = w;
-        if (track) errors(i) = qp_value(q, l, w);
+        if (track) errors(i) = value;
       }
     });
   }

@@ -8,14 +8,20 @@
 namespace hyperskin::detail {
 
 double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen::VectorXd& w) {
-  thread_local std::vector<int> support;  // kept from call to call (this runs several times per vertex and pass)
-  support.clear();
-  for (int a = 0; a < w.size(); ++a)
-    if (w(a) != 0) support.push_back(a);
+  // The support on the stack for up to 64 handles (this runs several times per vertex and pass: a thread_local
+  // buffer's lookup cost more than the sum at K = 4).
+  const int H = static_cast<int>(w.size());
+  int local[64];
+  std::vector<int> heap(H > 64 ? H : 0);
+  int* support = H > 64 ? heap.data() : local;
+  int m = 0;
+  for (int a = 0; a < H; ++a)
+    if (w(a) != 0) support[m++] = a;
   double value = 0;
-  for (int a : support) {
+  for (int s = 0; s < m; ++s) {
+    const int a = support[s];
     double row = 0;
-    for (int b : support) row += q(b, a) * w(b);
+    for (int t = 0; t < m; ++t) row += q(support[t], a) * w(support[t]);
     value += w(a) * (row - 2 * l(a));
   }
   return value;
@@ -251,8 +257,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   return value;
 }
 
-void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences, std::vector<int>& all,
-                          Eigen::VectorXd& w, Eigen::Ref<Eigen::VectorXd> dense) {
+double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences,
+                            std::vector<int>& all, Eigen::VectorXd& w, Eigen::Ref<Eigen::VectorXd> dense) {
   const int H = static_cast<int>(w.size());
   // Per-thread buffers, kept from vertex to vertex (this runs for every vertex in every pass).
   thread_local std::vector<int> current_support, ranked, chosen, trial;
@@ -268,13 +274,13 @@ void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, in
   // solution: a K-sparse w is a poor start for it).
   const bool warm = dense.size() == H && dense.minCoeff() >= 0 && std::abs(dense.sum() - 1.0) < 1e-9;
   x = warm ? Eigen::VectorXd(dense) : w;
-  simplex_qp(q, l, all, x);
+  const double dense_value = simplex_qp(q, l, all, x);
   if (dense.size() == H) dense = x;
   int dense_support = 0;
   for (int j = 0; j < H; ++j) dense_support += x(j) > 0;
   if (max_influences <= 0 || dense_support <= max_influences) {
     w = x;
-    return;
+    return dense_value;
   }
   const int K = max_influences;
   double best_value = std::numeric_limits<double>::infinity();
@@ -349,9 +355,10 @@ void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, in
       x = pick_x;
       value = pick_value;
     }
-    consider(x, qp_value(q, l, x));
+    consider(x, value);
   }
   w = best;
+  return best_value;
 }
 
 }  // namespace hyperskin::detail

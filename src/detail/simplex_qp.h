@@ -29,7 +29,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
 /// @param[in,out] w      H, feasible on entry
 /// @param[in,out] dense  H: the unconstrained solution of an earlier call, used as its start when feasible, and
 ///                       replaced by this call's; or empty (size 0) to start from w
-void solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences,
-                          std::vector<int>& all, Eigen::VectorXd& w, Eigen::Ref<Eigen::VectorXd> dense);
+/// @return the objective at w
+double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, int max_influences,
+                            std::vector<int>& all, Eigen::VectorXd& w, Eigen::Ref<Eigen::VectorXd> dense);
 
 }  // namespace hyperskin::detail
