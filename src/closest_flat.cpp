@@ -279,7 +279,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return vertex_errors(a) < vertex_errors(b); });
     std::vector<double> fractions = {options.start_fraction};
     if (options.start_fraction == 0) fractions = {0.25, 0.5, 0.75};
-    const int trials = fractions.size() > 1 ? options.start_trial_iterations : 0;
+    const bool automatic = fractions.size() > 1;
+    const int trials = automatic ? options.start_trial_iterations : 0;
     Start best;
     Eigen::MatrixXd fewer_bones_fit;  // the bones' own flat, where the start of fewer bones was tried
     // A start is kept if it is the best after the trial iterations.
@@ -289,24 +290,34 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       report(name, -1, s.error);
       if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind, {}};
     };
-    for (double fraction : fractions) {
-      if (stop && best.state.flat.size() > 0) break;
-      const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
-      try_start(
-          solver.evaluate(solver.to_rows(detail::pca_start(vertex_transforms, order, count, handles)), weighted),
-          fraction, "pca",
-          "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices");
-    }
+    auto pca_starts = [&] {
+      for (double fraction : fractions) {
+        if (stop && best.state.flat.size() > 0) break;
+        const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
+        try_start(
+            solver.evaluate(solver.to_rows(detail::pca_start(vertex_transforms, order, count, handles)), weighted),
+            fraction, "pca",
+            "start from the best " + std::to_string(static_cast<int>(std::lround(fraction * 100))) + "% of vertices");
+      }
+    };
+    // With rigid_starts the PCA starts run only where the others below gave none.
+    if (!(automatic && options.rigid_starts)) pca_starts();
     // And the flat through rigid motions of clusters of the trajectories (k-means with rigid motions, as the rigid
     // refinement starts): PCA misses a bone whose motion differs from another's in a few poses only (a tube whose
     // last bone follows its parent in 27 of 30 poses: 11 of 40 seeds ended at E_RMS 1.3–3.2, none with this start;
     // it also wins on pcow and cat-poses, whose final E_RMS fall 1 % and 7 %).
-    if (fractions.size() > 1 && handles > 1 && n >= handles && !stop) {
+    if (automatic && handles > 1 && n >= handles && !stop) {
       Eigen::MatrixXd vbar(4, n);
       vbar.topRows(3) = animation.rest.transpose();
       vbar.row(3).setOnes();
       std::vector<int> label = detail::trajectory_clusters(vbar, animation.poses, handles);
-      Eigen::MatrixXd motions = solver.to_poses(best.state.flat);  // for a handle that no cluster fits
+      // A handle that no cluster fits keeps the best start's transforms, or (none yet) the rest pose's.
+      Eigen::MatrixXd motions = Eigen::MatrixXd::Zero(12 * P, handles);
+      if (best.state.flat.size() > 0)
+        motions = solver.to_poses(best.state.flat);
+      else
+        for (int p = 0; p < P; ++p)
+          for (int j = 0; j < handles; ++j) set_transform_at(motions, p, j, Eigen::Matrix3d::Identity());
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
       try_start(solver.evaluate(solver.to_rows(motions), weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
@@ -353,6 +364,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // trajectories with the homogeneous row appended (detail/flat_start.h) hold all 4.
       if (!stop && !blend_starts(false) && rank_deficient && !stop) blend_starts(true);
     }
+    if (best.state.flat.size() == 0) pca_starts();
     best.bones_flat = std::move(fewer_bones_fit);
     return best;
   };

@@ -130,9 +130,13 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
                             " (copies of its handles) that no vertex uses");
 }
 
-FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
+FitResult fit_animation(const Animation& animation, const FitOptions& given, const ProgressCallback& progress,
                         bool retry_exact) {
-  validate(options);
+  validate(given);
+  // A rigid refinement takes from Step 2's flat only its rigid points and largest weights: the starts made of rigid
+  // motions suffice there (ClosestFlatOptions::rigid_starts).
+  FitOptions options = given;
+  if (options.refine.rigid) options.closest_flat.rigid_starts = true;
   detail::check_animation(animation);
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (options.handles > n)

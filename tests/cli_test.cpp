@@ -611,7 +611,7 @@ TEST_F(Cli, EveryDeclaredOptionIsInTheHelpWithItsDefaultAndInTheReport) {
     }
     EXPECT_NE(report.find("\"" + std::string(info.name) + "\": "), std::string::npos) << info.name << " not in report";
   });
-  EXPECT_EQ(count, 29);
+  EXPECT_EQ(count, 30);
 }
 
 TEST_F(Cli, ByDefaultOneLinePerStageAndTheLastNamesTheFiles) {

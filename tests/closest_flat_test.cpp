@@ -236,6 +236,37 @@ TEST(ClosestFlat, ProgressCallbackCanStopTheIteration) {
   EXPECT_LE(r.iterations, 3);
 }
 
+// With rigid_starts (a rigid refinement's Step 2) the automatic choice skips the PCA starts where the starts made of
+// rigid motions apply, and still fits an exact rig's flat; with one handle (no clusters to tell apart) PCA it is.
+TEST(ClosestFlat, RigidStartsSkipThePcaStartsWhereTheOthersApply) {
+  const SyntheticAnimation s = eight_bone_tube(12, 0.0);
+  const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
+  auto run = [&](bool rigid_starts, int handles, std::vector<std::string>& messages) {
+    ClosestFlatOptions o;
+    o.rigid_starts = rigid_starts;
+    return fit_closest_flat(s.animation, t.transforms, t.errors, handles, o, [&](const Progress& p) {
+      messages.push_back(p.message);
+      return true;
+    });
+  };
+  auto pca_tried = [](const std::vector<std::string>& messages) {
+    return std::any_of(messages.begin(), messages.end(),
+                       [](const std::string& m) { return m.find("% of vertices") != std::string::npos; });
+  };
+  std::vector<std::string> all, rigid, one;
+  const ClosestFlatResult plain = run(false, 8, all);
+  const ClosestFlatResult r = run(true, 8, rigid);
+  EXPECT_TRUE(pca_tried(all));
+  EXPECT_FALSE(pca_tried(rigid));
+  EXPECT_NE(r.start, "pca");
+  const double total = s.animation.poses.squaredNorm();
+  EXPECT_LT(plain.squared_error, 1e-12 * total);
+  EXPECT_LT(r.squared_error, 1e-12 * total);
+  const ClosestFlatResult single = run(true, 1, one);
+  EXPECT_TRUE(pca_tried(one));
+  EXPECT_EQ(single.start, "pca");
+}
+
 TEST(ClosestFlat, RejectsBadArguments) {
   const SyntheticAnimation s = noisy_tube(0.0);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);

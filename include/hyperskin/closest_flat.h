@@ -55,6 +55,13 @@ struct ClosestFlatOptions {
   /// 8H ≤ 3P ≤ 1024 and R ≤ 3P − 3P/4 (many poses, few dimensions in use: pcow, 204 poses and H = 18, has 612
   /// rows and R = 266). 0 = the full rows.
   double row_tolerance = 0.01;
+  /// In the automatic choice (start_fraction 0), only the starts made of rigid motions: the rigid clusters of the
+  /// trajectories and the blend structure; the PCA starts only where neither applies. fit() sets it for a rigid
+  /// refinement, which takes from the flat only its rigid points (Refiner::rotations_in_span) and the weights' largest
+  /// entries: measured on horse-gallop H=30, pcow H=18 and cat-poses H=25 with `--rigid -K 4`, the same rigs in 0.05
+  /// to 0.23 s less, and every exact-rig test passes with it even for dense fits (but horse-gallop's dense fit ends
+  /// at E_RMS 0.0987 instead of 0.0933: its best start is a PCA one).
+  bool rigid_starts = false;
 };
 
 /// The declarations of ClosestFlatOptions (options.h).
@@ -81,6 +88,9 @@ inline constexpr std::array kClosestFlatOptions = {
     declare("flat_rows", &ClosestFlatOptions::row_tolerance, OptionGroup::solver, closed(0, 1),
             "Step 2: iterate on the trajectories' top principal directions, leaving out at most this fraction squared "
             "of the energy that H handles must leave out (0 = every coordinate of every pose)"),
+    declare("rigid_starts", &ClosestFlatOptions::rigid_starts, OptionGroup::solver, any_value(),
+            "Step 2: only the starts made of rigid motions (rigid clusters, the trajectories' blend structure; PCA "
+            "only where neither applies); always with --rigid"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
