@@ -29,57 +29,68 @@ double qp_value(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const Eigen:
 
 namespace {
 
-/// Factors a small symmetric positive definite A (m by m) in place: its Cholesky factor L in the lower triangle (the
-/// only part read), and 1 / L(c, c) in `inverse`. Left-looking by columns: each column is updated by contiguous
-/// multiply-adds over its rows (which vectorise, and have no chain of dependent operations), and divided once by its
-/// pivot. Plain loops: for the few weights of one vertex, a library factorisation's set-up costs more than the
-/// arithmetic. A non-positive pivot leaves non-finite values, which the callers reject.
-void cholesky_factor(Eigen::MatrixXd& a, Eigen::VectorXd& inverse) {
-  const int m = static_cast<int>(a.rows());
-  inverse.resize(m);
-  double* data = a.data();
+/// Factors a small symmetric positive definite A (m by m, column-major with leading dimension ld) in place: its
+/// Cholesky factor L in the lower triangle (the only part read), and 1 / L(c, c) in `inverse`. Left-looking by
+/// columns: each column is updated by contiguous multiply-adds over its rows (which vectorise, and have no chain of
+/// dependent operations), and divided once by its pivot. Plain loops: for the few weights of one vertex, a library
+/// factorisation's set-up costs more than the arithmetic. A non-positive pivot leaves non-finite values, which the
+/// callers reject.
+void factor_in_place(double* data, int ld, int m, double* inverse) {
   for (int c = 0; c < m; ++c) {
-    double* column = data + static_cast<long>(c) * m;
+    double* column = data + static_cast<long>(c) * ld;
     for (int k = 0; k < c; ++k) {
-      const double* left = data + static_cast<long>(k) * m;
+      const double* left = data + static_cast<long>(k) * ld;
       const double factor = left[c];
       for (int r = c; r < m; ++r) column[r] -= factor * left[r];
     }
     const double d = std::sqrt(column[c]), inv = 1.0 / d;
     column[c] = d;
-    inverse(c) = inv;
+    inverse[c] = inv;
     for (int r = c + 1; r < m; ++r) column[r] *= inv;
   }
+}
+
+/// x ← L⁻¹x (m), L and its inverse pivots from factor_in_place.
+void forward_in_place(const double* a, int ld, int m, const double* inverse, double* x) {
+  for (int r = 0; r < m; ++r) {
+    const double v = x[r] * inverse[r];
+    x[r] = v;
+    const double* below = a + static_cast<long>(r) * ld;
+    for (int k = r + 1; k < m; ++k) x[k] -= v * below[k];
+  }
+}
+
+/// x ← L⁻ᵀx (m): column r of L below the diagonal, times x below r.
+void backward_in_place(const double* a, int ld, int m, const double* inverse, double* x) {
+  for (int r = m - 1; r >= 0; --r) {
+    const double* below = a + static_cast<long>(r) * ld;
+    double v = x[r];
+    for (int k = r + 1; k < m; ++k) v -= below[k] * x[k];
+    x[r] = v * inverse[r];
+  }
+}
+
+/// factor_in_place for a compact m by m matrix.
+void cholesky_factor(Eigen::MatrixXd& a, Eigen::VectorXd& inverse) {
+  const int m = static_cast<int>(a.rows());
+  inverse.resize(m);
+  factor_in_place(a.data(), m, m, inverse.data());
 }
 
 /// Solves L y = b in place for the columns of B (m by any), L and its inverse pivots from cholesky_factor.
 template <class Rhs>
 void forward_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
   const int m = static_cast<int>(a.rows());
-  for (int col = 0; col < b.cols(); ++col) {
-    double* x = &b(0, col);
-    for (int r = 0; r < m; ++r) {
-      const double v = x[r] * inverse(r);
-      x[r] = v;
-      const double* below = a.data() + static_cast<long>(r) * m;
-      for (int k = r + 1; k < m; ++k) x[k] -= v * below[k];
-    }
-  }
+  for (int col = 0; col < b.cols(); ++col) forward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
 }
 
 /// Solves L Lᵀ X = B in place, L and its inverse pivots from cholesky_factor (m by m), B m by any.
 template <class Rhs>
 void cholesky_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
   const int m = static_cast<int>(a.rows());
-  forward_apply(a, inverse, b);
   for (int col = 0; col < b.cols(); ++col) {
-    double* x = &b(0, col);
-    for (int r = m - 1; r >= 0; --r) {  // Lᵀ x = y: column r of L below the diagonal, times x below r
-      const double* below = a.data() + static_cast<long>(r) * m;
-      double v = x[r];
-      for (int k = r + 1; k < m; ++k) v -= below[k] * x[k];
-      x[r] = v * inverse(r);
-    }
+    forward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
+    backward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
   }
 }
 
@@ -156,7 +167,7 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   thread_local std::vector<double> start;  // per-thread buffers, kept from call to call
   thread_local std::vector<int> free, kept;
   thread_local std::vector<char> is_free;
-  thread_local Eigen::MatrixXd qf, rhs;
+  thread_local Eigen::MatrixXd qf, rhs, solved;
   thread_local Eigen::VectorXd y, inverse;
   // wᵀQw − 2ℓᵀw over the non-zero weights (all inside `allowed`).
   auto value_of = [&] { return qp_value(q, l, w); };
@@ -174,6 +185,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   for (int j : allowed)
     if (w(j) > 0 || j == entering) free.push_back(j), is_free[j] = 1;
   const int max_iterations = 3 * static_cast<int>(allowed.size()) + 10;
+  int factored = 0;  // the free weights that qf's factor holds (the first ones of `free`); 0: none
+  double ridge = 0;  // ε of that factor
   for (int iteration = 0; iteration < max_iterations && !free.empty(); ++iteration) {
     // The equality-constrained minimiser on the free set: y = Q_F⁻¹(ℓ_F − λ1) with 1ᵀy = 1.
     const int m = static_cast<int>(free.size());
@@ -182,20 +195,49 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
       y.setOnes(1);
       lambda = l(free[0]) - q(free[0], free[0]);
     } else {
-      qf.resize(m, m);
-      rhs.resize(m, 2);
-      double trace = 0;
-      for (int a = 0; a < m; ++a) {
-        for (int b = 0; b <= a; ++b) qf(a, b) = q(free[a], free[b]);  // cholesky_factor reads the lower triangle
-        trace += qf(a, a);
-        rhs(a, 0) = l(free[a]);
-        rhs(a, 1) = 1.0;
+      // The factor L of Q_F + εI (in qf, leading dimension H) and L⁻¹ℓ_F, L⁻¹1 (in rhs): where the last iteration
+      // only added a weight, one row is appended (O(m²): the new row r = L⁻¹q_Fj and pivot √(q_jj + ε − |r|²));
+      // else everything is factored again (O(m³)). Half of the iterations add a weight.
+      const int ld = static_cast<int>(q.rows());
+      if (qf.rows() != ld) qf.resize(ld, ld), rhs.resize(ld, 2), inverse.resize(ld);
+      bool appended = false;
+      if (factored == m - 1) {
+        const int j = free[m - 1];
+        y.resize(m);  // (scratch for the new row)
+        double* row = y.data();
+        for (int a = 0; a < m - 1; ++a) row[a] = q(free[a], j);
+        forward_in_place(qf.data(), ld, m - 1, inverse.data(), row);
+        const double pivot = q(j, j) + ridge - y.head(m - 1).squaredNorm();
+        if (pivot > 0 && std::isfinite(pivot)) {
+          const double d = std::sqrt(pivot);
+          for (int a = 0; a < m - 1; ++a) qf(m - 1, a) = row[a];
+          qf(m - 1, m - 1) = d;
+          inverse(m - 1) = 1.0 / d;
+          rhs(m - 1, 0) = (l(j) - y.head(m - 1).dot(rhs.col(0).head(m - 1))) / d;
+          rhs(m - 1, 1) = (1.0 - y.head(m - 1).dot(rhs.col(1).head(m - 1))) / d;
+          appended = true;
+        }
       }
-      qf.diagonal().array() += 1e-12 * trace / m + 1e-300;
-      cholesky_factor(qf, inverse);
-      cholesky_apply(qf, inverse, rhs);
-      lambda = (rhs.col(0).sum() - 1.0) / rhs.col(1).sum();
-      y = rhs.col(0) - lambda * rhs.col(1);
+      if (!appended) {
+        double trace = 0;
+        for (int a = 0; a < m; ++a) {
+          for (int b = 0; b <= a; ++b) qf(a, b) = q(free[a], free[b]);  // (the lower triangle is all that is read)
+          trace += qf(a, a);
+          rhs(a, 0) = l(free[a]);
+          rhs(a, 1) = 1.0;
+        }
+        ridge = 1e-12 * trace / m + 1e-300;
+        for (int a = 0; a < m; ++a) qf(a, a) += ridge;
+        factor_in_place(qf.data(), ld, m, inverse.data());
+        forward_in_place(qf.data(), ld, m, inverse.data(), &rhs(0, 0));
+        forward_in_place(qf.data(), ld, m, inverse.data(), &rhs(0, 1));
+      }
+      factored = m;
+      solved = rhs.topRows(m);
+      backward_in_place(qf.data(), ld, m, inverse.data(), &solved(0, 0));
+      backward_in_place(qf.data(), ld, m, inverse.data(), &solved(0, 1));
+      lambda = (solved.col(0).sum() - 1.0) / solved.col(1).sum();
+      y = solved.col(0) - lambda * solved.col(1);
     }
     if (y.minCoeff() >= 0) {
       for (int a = 0; a < m; ++a) w(free[a]) = y(a);
@@ -238,6 +280,7 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
         }
       }
       free.swap(kept);
+      factored = 0;
     }
   }
   // Rounding in a nearly singular Q_F can drive every weight to zero (found by fuzz_fit): that is not feasible.
