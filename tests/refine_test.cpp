@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <numeric>
+#include <random>
 
 #include "detail/anderson.h"
 #include "detail/refiner.h"
@@ -102,6 +103,54 @@ TEST(Refine, TheWeightStepFindsTheSameOptimumFromDenseAndFromSparseStarts) {
   const Eigen::Index all_positive = ((dense.array() > 0).rowwise().count() == H).count();
   EXPECT_GT(all_positive, n / 10);
   EXPECT_LT(all_positive, n - n / 10);
+}
+
+// The weights with a limit K (detail::solve_vertex_weights: the greedy choice takes the sign-free optimum of its
+// relaxation where it is feasible, the active set elsewhere) are at most K non-zeros on the simplex, the QP's optimum
+// on their own support (the active set started there finds nothing lower), and the objective returned is theirs.
+TEST(Refine, LimitedWeightsAreTheQpOptimumOnTheirSupport) {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> gauss;
+  const int H = 12, rows = 30;
+  std::vector<int> all(H);
+  std::iota(all.begin(), all.end(), 0);
+  int greedy_wins = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    Eigen::MatrixXd a(rows, H);
+    for (int k = 0; k < a.size(); ++k) a.data()[k] = gauss(rng);
+    a += 2.0 * Eigen::MatrixXd::Ones(rows, H);  // correlated columns, as handles near each other are
+    Eigen::VectorXd v(rows);
+    for (int k = 0; k < rows; ++k) v(k) = gauss(rng) + 2.0;
+    const Eigen::MatrixXd q = a.transpose() * a;
+    const Eigen::VectorXd l = a.transpose() * v;
+    for (int K : {2, 3, 5}) {
+      Eigen::VectorXd w = Eigen::VectorXd::Zero(H), dense;
+      w(trial % H) = 1.0;
+      const double value = detail::solve_vertex_weights(q, l, K, all, w, Eigen::Ref<Eigen::VectorXd>(dense));
+      EXPECT_LE((w.array() > 0).count(), K);
+      EXPECT_GE(w.minCoeff(), 0.0);
+      EXPECT_NEAR(w.sum(), 1.0, 1e-9);
+      EXPECT_NEAR(value, detail::qp_value(q, l, w), 1e-9 * std::abs(value));
+      std::vector<int> support;
+      for (int j = 0; j < H; ++j)
+        if (w(j) > 0) support.push_back(j);
+      Eigen::VectorXd again = w;
+      const double best = detail::simplex_qp(q, l, support, again);
+      EXPECT_GE(best, value - 1e-9 * std::abs(value)) << "trial " << trial << ", K = " << K;
+      // (the greedy choice, not the largest of the unconstrained weights, gave the weights in most of these)
+      Eigen::VectorXd x = Eigen::VectorXd::Zero(H);
+      x(0) = 1.0;
+      detail::simplex_qp(q, l, all, x);
+      std::vector<int> top(H);
+      std::iota(top.begin(), top.end(), 0);
+      std::stable_sort(top.begin(), top.end(), [&](int i, int j) { return x(i) > x(j); });
+      top.resize(K);
+      Eigen::VectorXd t = Eigen::VectorXd::Zero(H);
+      t(top[0]) = 1.0;
+      greedy_wins += detail::simplex_qp(q, l, top, t) > value + 1e-9 * std::abs(value);
+    }
+  }
+  EXPECT_GT(greedy_wins, 100);
 }
 
 // The rigid step's sums (detail::pair_sums), by products over all pairs for dense weights and pair by pair for

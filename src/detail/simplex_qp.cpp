@@ -97,6 +97,35 @@ void cholesky_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rh
 struct Candidate {
   int handle;
   double bound;  ///< at least the decrease of the objective that adding the handle can bring
+  // The relaxation's step (greedy_bounds): multiplier ν, curvature s, half_mu, and column of Relaxation::ys.
+  double nu = 0, s = 0, half_mu = 0;
+  int column = -1;
+};
+
+/// What greedy_bounds computed for `chosen` (m handles), kept for Relaxation::optimum.
+struct Relaxation {
+  Eigen::MatrixXd factor;  // m by m: L with Q_C + εI = L Lᵀ
+  Eigen::VectorXd inverse, z, e;  // 1 / L(c, c); the sign-free optimum on C; L⁻¹1
+  Eigen::MatrixXd ys;  // m by candidates: L⁻¹q_Cj
+
+  /// The relaxation's optimum on chosen ∪ {j} (z + t·d, t = −ν/s): written to w (H, zero elsewhere) where it has no
+  /// negative weight, which makes it the QP's optimum there too (the QP is convex and that point feasible); returns
+  /// whether it was. d_C = −L⁻ᵀ(y_j + half_mu·e): one back substitution instead of an active-set solve.
+  bool optimum(const Candidate& c, const std::vector<int>& chosen, Eigen::VectorXd& w) const {
+    if (c.column < 0) return false;
+    const int m = static_cast<int>(chosen.size());
+    thread_local Eigen::VectorXd d;
+    d = -(ys.col(c.column) + c.half_mu * e);
+    backward_in_place(factor.data(), m, m, inverse.data(), d.data());
+    const double t = -c.nu / c.s;
+    if (!(t >= 0) || !std::isfinite(t)) return false;
+    for (int a = 0; a < m; ++a)
+      if (!(z(a) + t * d(a) >= 0)) return false;
+    w.setZero();
+    for (int a = 0; a < m; ++a) w(chosen[a]) = z(a) + t * d(a);
+    w(c.handle) = t;
+    return true;
+  }
 };
 
 /// For the greedy selection: given the QP optimum x on the handles `chosen` (objective `value`), an upper bound for
@@ -106,9 +135,12 @@ struct Candidate {
 /// min over d (d_j = 1, Σd = 0, supported on chosen ∪ {j}) of dᵀQd, in closed form from Q_C⁻¹q_Cj and Q_C⁻¹1.
 /// A singular direction (s_j ≈ 0) gets an infinite bound, so that it is always tried.
 void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std::vector<int>& chosen, double value,
-                   std::vector<Candidate>& candidates) {
-  thread_local Eigen::MatrixXd factor, rhs;
-  thread_local Eigen::VectorXd z, e, y, inverse;
+                   std::vector<Candidate>& candidates, Relaxation& relaxation) {
+  thread_local Eigen::MatrixXd rhs;
+  thread_local Eigen::VectorXd y;
+  Eigen::MatrixXd& factor = relaxation.factor;
+  Eigen::VectorXd &z = relaxation.z, &e = relaxation.e, &inverse = relaxation.inverse;
+  relaxation.ys.resize(static_cast<int>(chosen.size()), static_cast<int>(candidates.size()));
   const int m = static_cast<int>(chosen.size());
   y.resize(m);
   factor.resize(m, m);
@@ -152,9 +184,11 @@ void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std
     const double half_mu = (1.0 - ey) / ones;
     const double s = q(j, j) - yy - half_mu * ey + half_mu;
     const bool finite = std::isfinite(s) && std::isfinite(nu) && std::isfinite(first);
-    candidate.bound = finite && s > 1e-12 * (std::abs(q(j, j)) + 1e-300)
-                          ? (first + nu * nu / s) * (1 + 1e-6) + slack
-                          : std::numeric_limits<double>::infinity();
+    const bool curved = finite && s > 1e-12 * (std::abs(q(j, j)) + 1e-300);
+    candidate.bound = curved ? (first + nu * nu / s) * (1 + 1e-6) + slack : std::numeric_limits<double>::infinity();
+    const int column = static_cast<int>(&candidate - candidates.data());
+    relaxation.ys.col(column) = y.head(m);
+    candidate.nu = nu, candidate.s = s, candidate.half_mu = half_mu, candidate.column = curved ? column : -1;
   }
 }
 
@@ -306,6 +340,7 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
   // Per-thread buffers, kept from vertex to vertex (this runs for every vertex in every pass).
   thread_local std::vector<int> current_support, ranked, chosen, trial;
   thread_local std::vector<Candidate> candidates;
+  thread_local Relaxation relaxation;
   thread_local Eigen::VectorXd best, x, xt, pick_x, gradient;
   auto support_of = [](const Eigen::VectorXd& v, std::vector<int>& s) {
     s.clear();
@@ -376,17 +411,24 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
           candidates.push_back({j, 0.0});
       }
       if (candidates.empty()) break;  // no single handle lowers the objective
-      greedy_bounds(q, l, chosen, value, candidates);
+      greedy_bounds(q, l, chosen, value, candidates, relaxation);
       std::stable_sort(candidates.begin(), candidates.end(),
                        [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
       int pick = -1;
       double pick_value = value;
       for (const Candidate& c : candidates) {
         if (pick >= 0 && value - pick_value >= c.bound) break;
-        trial = chosen;
-        trial.push_back(c.handle);
-        xt = x;
-        const double v = simplex_qp(q, l, trial, xt, c.handle);  // x is optimal on `chosen`: start with j free
+        // The relaxation's optimum where it is feasible (most candidates: no active-set solve), else the QP from x
+        // (optimal on `chosen`) with j free.
+        double v;
+        if (relaxation.optimum(c, chosen, xt)) {
+          v = qp_value(q, l, xt);
+        } else {
+          trial = chosen;
+          trial.push_back(c.handle);
+          xt = x;
+          v = simplex_qp(q, l, trial, xt, c.handle);
+        }
         if (v < pick_value) {
           pick_value = v;
           pick = c.handle;
