@@ -396,7 +396,9 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
     }
     x(chosen[0]) = 1.0;
     for (int step = 1; step < K; ++step) {
-      gradient.noalias() = q * x - l;
+      gradient = -l;  // Qx − ℓ, from the columns of x's non-zeros only
+      for (int j : chosen)
+        if (x(j) != 0) gradient += x(j) * q.col(j);
       int inside = chosen[0];
       for (int j : chosen)
         if (x(j) > 0) inside = j;
