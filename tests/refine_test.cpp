@@ -137,8 +137,8 @@ TEST(Refine, LimitedWeightsAreTheQpOptimumOnTheirSupport) {
       Eigen::VectorXd again = w;
       const double best = detail::simplex_qp(q, l, support, again);
       EXPECT_GE(best, value - 1e-9 * std::abs(value)) << "trial " << trial << ", K = " << K;
-      // (the greedy choice beat the largest of the unconstrained weights in 181 of these 900 problems, so its
-      // closed-form candidates are what most of this checks)
+      // (the greedy choice, whose steps take the closed form, beat the largest of the unconstrained weights in 181 of
+      // these 900 problems: its result is the one returned there)
       Eigen::VectorXd x = Eigen::VectorXd::Zero(H);
       x(0) = 1.0;
       detail::simplex_qp(q, l, all, x);
