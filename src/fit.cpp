@@ -133,10 +133,7 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
 FitResult fit_animation(const Animation& animation, const FitOptions& given, const ProgressCallback& progress,
                         bool retry_exact) {
   validate(given);
-  // A rigid refinement takes from Step 2's flat only its rigid points and largest weights: the starts made of rigid
-  // motions suffice there (ClosestFlatOptions::rigid_starts).
-  FitOptions options = given;
-  if (options.refine.rigid) options.closest_flat.rigid_starts = true;
+  const FitOptions options = effective_options(given);
   detail::check_animation(animation);
   const int n = animation.num_vertices(), P = animation.num_poses();
   if (options.handles > n)
@@ -302,6 +299,14 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
 }
 
 }  // namespace
+
+FitOptions effective_options(const FitOptions& options) {
+  FitOptions out = options;
+  // A rigid refinement takes from Step 2's flat only its rigid points and largest weights: the starts made of rigid
+  // motions suffice there (ClosestFlatOptions::rigid_starts).
+  if (out.refine.rigid) out.closest_flat.rigid_starts = true;
+  return out;
+}
 
 FitResult fit(const Animation& animation, const FitOptions& options, const ProgressCallback& progress) {
   return fit_animation(animation, options, progress, true);

@@ -197,6 +197,30 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
   EXPECT_EQ(report["closest_flat"]["left_out_e_rms"], 0.0);
   EXPECT_TRUE(r.start == "pca" || r.start == "rigid_clusters" || r.start == "blend") << r.start;
   EXPECT_EQ(report["command_line"], "hyperskin fit ...");
+  EXPECT_EQ(report["parameters"]["closest_flat"]["rigid_starts"], false);
   EXPECT_EQ(nlohmann::json::parse(io::metrics_json(r.metrics, r.rig, a.num_vertices(), 5))["kg_error"],
             r.metrics.kg_error);
+}
+
+TEST(Report, RecordsTheOptionsTheFitRanWith) {
+  // --rigid turns on Step 2's rigid starts (effective_options): the report says so, so that its parameters, given
+  // again, describe the same fit.
+  SyntheticOptions s;
+  s.handles = 2;
+  s.poses = 4;
+  s.rings = 8;
+  s.segments = 6;
+  const Animation a = make_synthetic_animation(s).animation;
+  FitOptions o;
+  o.handles = 2;
+  o.refine.rigid = true;
+  o.refine.max_iterations = 2;
+  ASSERT_FALSE(o.closest_flat.rigid_starts);
+  const FitResult r = fit(a, o);
+  const nlohmann::json report = nlohmann::json::parse(io::fit_report_json(a, o, r, io::RunInfo{}));
+  EXPECT_EQ(report["parameters"]["closest_flat"]["rigid_starts"], true);
+  EXPECT_EQ(report["parameters"]["refine"]["rigid"], true);
+  EXPECT_TRUE(effective_options(o).closest_flat.rigid_starts);
+  o.refine.rigid = false;
+  EXPECT_FALSE(effective_options(o).closest_flat.rigid_starts);
 }

@@ -71,6 +71,10 @@ const OptionInfo* find_option(std::string_view name);
 /// @throws Error::about_options naming the options.
 void validate(const FitOptions& options);
 
+/// The options that fit() runs with: the given ones and what they imply (refine.rigid turns on
+/// closest_flat.rigid_starts). The fit report records these, so that running them again reproduces the fit.
+FitOptions effective_options(const FitOptions& options);
+
 /// The names of the presets, for fit_preset: "default" (FitOptions{}) and "paper".
 std::span<const std::string_view> preset_names();
 

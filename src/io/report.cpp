@@ -36,9 +36,10 @@ json metrics_object(const Metrics& m, const Rig& rig, int n, int P) {
             {"mean_above_0.1", w.mean_above_tenth}}}};
 }
 
-/// Every declared option (options.h), under its section.
-json parameters_object(const FitOptions& options) {
+/// Every declared option (options.h), under its section, as the fit ran with it (effective_options).
+json parameters_object(const FitOptions& given) {
   json out = json::object();
+  const FitOptions options = effective_options(given);
   for_each_option(options, [&](std::string_view section, const OptionInfo& info, auto value) {
     json& place = section.empty() ? out : out[std::string(section)];
     place[std::string(info.name)] = *value;
