@@ -70,27 +70,15 @@ void backward_in_place(const double* a, int ld, int m, const double* inverse, do
   }
 }
 
-/// factor_in_place for a compact m by m matrix.
-void cholesky_factor(Eigen::MatrixXd& a, Eigen::VectorXd& inverse) {
-  const int m = static_cast<int>(a.rows());
-  inverse.resize(m);
-  factor_in_place(a.data(), m, m, inverse.data());
-}
-
-/// Solves L y = b in place for the columns of B (m by any), L and its inverse pivots from cholesky_factor.
-template <class Rhs>
-void forward_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
-  const int m = static_cast<int>(a.rows());
-  for (int col = 0; col < b.cols(); ++col) forward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
-}
-
-/// Solves L Lᵀ X = B in place, L and its inverse pivots from cholesky_factor (m by m), B m by any.
-template <class Rhs>
-void cholesky_apply(const Eigen::MatrixXd& a, const Eigen::VectorXd& inverse, Rhs&& b) {
-  const int m = static_cast<int>(a.rows());
-  for (int col = 0; col < b.cols(); ++col) {
-    forward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
-    backward_in_place(a.data(), m, m, inverse.data(), &b(0, col));
+/// Sorts [first, last) by `before` keeping equal elements in order, as std::stable_sort does, without its buffer
+/// (an allocation per call: it ran several times per vertex and pass, on at most H elements).
+template <class It, class Before>
+void stable_insertion_sort(It first, It last, Before before) {
+  for (It i = first; i != last; ++i) {
+    auto value = std::move(*i);
+    It j = i;
+    for (; j != first && before(value, *(j - 1)); --j) *j = std::move(*(j - 1));
+    *j = std::move(value);
   }
 }
 
@@ -102,21 +90,23 @@ struct Candidate {
   int column = -1;
 };
 
-/// What greedy_bounds computed for `chosen` (m handles), kept for Relaxation::optimum.
+/// What greedy_bounds computed for `chosen` (m handles), kept for Relaxation::optimum. Each buffer is sized for H
+/// handles once (the first m rows or entries are the current ones): the greedy steps change m every time.
 struct Relaxation {
-  Eigen::MatrixXd factor;  // m by m: L with Q_C + εI = L Lᵀ
+  Eigen::MatrixXd factor;         // H by H (leading dimension H): L with Q_C + εI = L Lᵀ in the leading m by m block
   Eigen::VectorXd inverse, z, e;  // 1 / L(c, c); the sign-free optimum on C; L⁻¹1
-  Eigen::MatrixXd ys;  // m by candidates: L⁻¹q_Cj
+  Eigen::MatrixXd ys;             // H by H: L⁻¹q_Cj in the first m rows of candidate j's column
 
   /// The relaxation's optimum on chosen ∪ {j} (z + t·d, t = −ν/s): written to w (H, zero elsewhere) where it has no
   /// negative weight, which makes it the QP's optimum there too (the QP is convex and that point feasible); returns
   /// whether it was. d_C = −L⁻ᵀ(y_j + half_mu·e): one back substitution instead of an active-set solve.
   bool optimum(const Candidate& c, const std::vector<int>& chosen, Eigen::VectorXd& w) const {
     if (c.column < 0) return false;
-    const int m = static_cast<int>(chosen.size());
+    const int m = static_cast<int>(chosen.size()), ld = static_cast<int>(factor.rows());
     thread_local Eigen::VectorXd d;
-    d = -(ys.col(c.column) + c.half_mu * e);
-    backward_in_place(factor.data(), m, m, inverse.data(), d.data());
+    if (d.size() != ld) d.resize(ld);
+    d.head(m) = -(ys.col(c.column).head(m) + c.half_mu * e.head(m));
+    backward_in_place(factor.data(), ld, m, inverse.data(), d.data());
     const double t = -c.nu / c.s;
     if (!(t >= 0) || !std::isfinite(t)) return false;
     for (int a = 0; a < m; ++a)
@@ -136,33 +126,31 @@ struct Relaxation {
 /// A singular direction (s_j ≈ 0) gets an infinite bound, so that it is always tried.
 void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std::vector<int>& chosen, double value,
                    std::vector<Candidate>& candidates, Relaxation& relaxation) {
-  thread_local Eigen::MatrixXd rhs;
-  thread_local Eigen::VectorXd y;
+  const int H = static_cast<int>(q.rows()), m = static_cast<int>(chosen.size());
+  thread_local Eigen::VectorXd ell, y;  // L⁻¹ℓ_C; a candidate's L⁻¹q_Cj
   Eigen::MatrixXd& factor = relaxation.factor;
   Eigen::VectorXd &z = relaxation.z, &e = relaxation.e, &inverse = relaxation.inverse;
-  relaxation.ys.resize(static_cast<int>(chosen.size()), static_cast<int>(candidates.size()));
-  const int m = static_cast<int>(chosen.size());
-  y.resize(m);
-  factor.resize(m, m);
-  rhs.resize(m, 2);
+  if (factor.rows() != H) factor.resize(H, H), inverse.resize(H), z.resize(H), e.resize(H), relaxation.ys.resize(H, H);
+  if (ell.size() != H) ell.resize(H), y.resize(H);
   double trace = 0;
-  for (int a = 0; a < m; ++a) {
-    for (int c = 0; c <= a; ++c) factor(a, c) = q(chosen[a], chosen[c]);
-    trace += factor(a, a);
-    rhs(a, 0) = l(chosen[a]);
-    rhs(a, 1) = 1.0;
+  for (int r = 0; r < m; ++r) {
+    for (int c = 0; c <= r; ++c) factor(r, c) = q(chosen[r], chosen[c]);
+    trace += factor(r, r);
+    ell(r) = l(chosen[r]);
+    e(r) = 1.0;
   }
-  factor.diagonal().array() += 1e-12 * trace / m + 1e-300;
-  cholesky_factor(factor, inverse);
-  // With Q_C = L Lᵀ and e = L⁻¹1, y_j = L⁻¹q_Cj: 1ᵀQ_C⁻¹1 = |e|², 1ᵀQ_C⁻¹q_Cj = e·y_j, q_CjᵀQ_C⁻¹q_Cj = |y_j|², so
-  // each candidate needs one forward substitution.
-  auto forward = [&](Eigen::VectorXd& v) { forward_apply(factor, inverse, v); };  // v ← L⁻¹v
-  cholesky_apply(factor, inverse, rhs);  // Q_C⁻¹ℓ_C and Q_C⁻¹1
-  const double ones = rhs.col(1).sum();  // 1ᵀQ_C⁻¹1
-  const double lambda = (rhs.col(0).sum() - 1.0) / ones;
-  z = rhs.col(0) - lambda * rhs.col(1);
-  e.setOnes(m);
+  const double ridge = 1e-12 * trace / m + 1e-300;
+  for (int r = 0; r < m; ++r) factor(r, r) += ridge;
+  factor_in_place(factor.data(), H, m, inverse.data());
+  // With Q_C = L Lᵀ, e = L⁻¹1, ell = L⁻¹ℓ_C and y_j = L⁻¹q_Cj: 1ᵀQ_C⁻¹1 = |e|², 1ᵀQ_C⁻¹ℓ_C = e·ell, 1ᵀQ_C⁻¹q_Cj = e·y_j,
+  // q_CjᵀQ_C⁻¹q_Cj = |y_j|², so each candidate needs one forward substitution, and z one back substitution.
+  auto forward = [&](Eigen::VectorXd& v) { forward_in_place(factor.data(), H, m, inverse.data(), v.data()); };
+  forward(ell);
   forward(e);
+  const double ones = e.head(m).squaredNorm();  // 1ᵀQ_C⁻¹1
+  const double lambda = (e.head(m).dot(ell.head(m)) - 1.0) / ones;
+  z.head(m) = ell.head(m) - lambda * e.head(m);
+  backward_in_place(factor.data(), H, m, inverse.data(), z.data());
   double z_value = 0;
   for (int a = 0; a < m; ++a) {
     double row = 0;
@@ -187,7 +175,7 @@ void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std
     const bool curved = finite && s > 1e-12 * (std::abs(q(j, j)) + 1e-300);
     candidate.bound = curved ? (first + nu * nu / s) * (1 + 1e-6) + slack : std::numeric_limits<double>::infinity();
     const int column = static_cast<int>(&candidate - candidates.data());
-    relaxation.ys.col(column) = y.head(m);
+    relaxation.ys.col(column).head(m) = y.head(m);
     candidate.nu = nu, candidate.s = s, candidate.half_mu = half_mu, candidate.column = curved ? column : -1;
   }
 }
@@ -201,8 +189,8 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   thread_local std::vector<double> start;  // per-thread buffers, kept from call to call
   thread_local std::vector<int> free, kept;
   thread_local std::vector<char> is_free;
-  thread_local Eigen::MatrixXd qf, rhs, solved;
-  thread_local Eigen::VectorXd y, inverse;
+  thread_local Eigen::MatrixXd qf, rhs;
+  thread_local Eigen::VectorXd solution, row, inverse;  // (sized H once: the free set's size changes every iteration)
   // wᵀQw − 2ℓᵀw over the non-zero weights (all inside `allowed`).
   auto value_of = [&] { return qp_value(q, l, w); };
   start.resize(allowed.size());
@@ -221,34 +209,34 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
   const int max_iterations = 3 * static_cast<int>(allowed.size()) + 10;
   int factored = 0;  // the free weights that qf's factor holds (the first ones of `free`); 0: none
   double ridge = 0;  // ε of that factor
+  const int ld = static_cast<int>(q.rows());
+  if (qf.rows() != ld) qf.resize(ld, ld), rhs.resize(ld, 2), inverse.resize(ld), solution.resize(ld), row.resize(ld);
   for (int iteration = 0; iteration < max_iterations && !free.empty(); ++iteration) {
     // The equality-constrained minimiser on the free set: y = Q_F⁻¹(ℓ_F − λ1) with 1ᵀy = 1.
     const int m = static_cast<int>(free.size());
+    auto y = solution.head(m);
     double lambda;
     if (m == 1) {  // the constraint alone fixes the single free weight (a solve would only add rounding)
-      y.setOnes(1);
+      y(0) = 1.0;
       lambda = l(free[0]) - q(free[0], free[0]);
     } else {
       // The factor L of Q_F + εI (in qf, leading dimension H) and L⁻¹ℓ_F, L⁻¹1 (in rhs): where the last iteration
       // only added a weight, one row is appended (O(m²): the new row r = L⁻¹q_Fj and pivot √(q_jj + ε − |r|²));
       // else everything is factored again (O(m³)). Half of the iterations add a weight.
-      const int ld = static_cast<int>(q.rows());
-      if (qf.rows() != ld) qf.resize(ld, ld), rhs.resize(ld, 2), inverse.resize(ld);
       bool appended = false;
       if (factored == m - 1) {
         const int j = free[m - 1];
-        y.resize(m);  // (scratch for the new row)
-        double* row = y.data();
-        for (int a = 0; a < m - 1; ++a) row[a] = q(free[a], j);
-        forward_in_place(qf.data(), ld, m - 1, inverse.data(), row);
-        const double pivot = q(j, j) + ridge - y.head(m - 1).squaredNorm();
+        auto r = row.head(m - 1);
+        for (int a = 0; a < m - 1; ++a) r(a) = q(free[a], j);
+        forward_in_place(qf.data(), ld, m - 1, inverse.data(), r.data());
+        const double pivot = q(j, j) + ridge - r.squaredNorm();
         if (pivot > 0 && std::isfinite(pivot)) {
           const double d = std::sqrt(pivot);
-          for (int a = 0; a < m - 1; ++a) qf(m - 1, a) = row[a];
+          for (int a = 0; a < m - 1; ++a) qf(m - 1, a) = r(a);
           qf(m - 1, m - 1) = d;
           inverse(m - 1) = 1.0 / d;
-          rhs(m - 1, 0) = (l(j) - y.head(m - 1).dot(rhs.col(0).head(m - 1))) / d;
-          rhs(m - 1, 1) = (1.0 - y.head(m - 1).dot(rhs.col(1).head(m - 1))) / d;
+          rhs(m - 1, 0) = (l(j) - r.dot(rhs.col(0).head(m - 1))) / d;
+          rhs(m - 1, 1) = (1.0 - r.dot(rhs.col(1).head(m - 1))) / d;
           appended = true;
         }
       }
@@ -267,11 +255,12 @@ double simplex_qp(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std:
         forward_in_place(qf.data(), ld, m, inverse.data(), &rhs(0, 1));
       }
       factored = m;
-      solved = rhs.topRows(m);
-      backward_in_place(qf.data(), ld, m, inverse.data(), &solved(0, 0));
-      backward_in_place(qf.data(), ld, m, inverse.data(), &solved(0, 1));
-      lambda = (solved.col(0).sum() - 1.0) / solved.col(1).sum();
-      y = solved.col(0) - lambda * solved.col(1);
+      // With a = L⁻¹ℓ_F and e = L⁻¹1: 1ᵀQ_F⁻¹ℓ_F = e·a and 1ᵀQ_F⁻¹1 = |e|², so λ needs no back substitution, and
+      // y = L⁻ᵀ(a − λe) one.
+      const auto a = rhs.col(0).head(m), e = rhs.col(1).head(m);
+      lambda = (e.dot(a) - 1.0) / e.squaredNorm();
+      y = a - lambda * e;
+      backward_in_place(qf.data(), ld, m, inverse.data(), y.data());
     }
     if (y.minCoeff() >= 0) {
       for (int a = 0; a < m; ++a) w(free[a]) = y(a);
@@ -351,7 +340,10 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
   // The unconstrained solution, from the caller's warm start when it is feasible (the previous pass's unconstrained
   // solution: a K-sparse w is a poor start for it).
   const bool warm = dense.size() == H && dense.minCoeff() >= 0 && std::abs(dense.sum() - 1.0) < 1e-9;
-  x = warm ? Eigen::VectorXd(dense) : w;
+  if (warm)
+    x = dense;
+  else
+    x = w;
   const double dense_value = simplex_qp(q, l, all, x);
   if (dense.size() == H) dense = x;
   int dense_support = 0;
@@ -370,7 +362,7 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
   };
   ranked.resize(H);
   std::iota(ranked.begin(), ranked.end(), 0);
-  std::stable_sort(ranked.begin(), ranked.end(), [&](int a, int b) { return x(a) > x(b); });
+  stable_insertion_sort(ranked.begin(), ranked.end(), [&](int a, int b) { return x(a) > x(b); });
   if (static_cast<int>(current_support.size()) <= K) {
     xt = w;
     consider(xt, simplex_qp(q, l, current_support, xt));
@@ -414,7 +406,7 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
       }
       if (candidates.empty()) break;  // no single handle lowers the objective
       greedy_bounds(q, l, chosen, value, candidates, relaxation);
-      std::stable_sort(candidates.begin(), candidates.end(),
+      stable_insertion_sort(candidates.begin(), candidates.end(),
                        [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
       int pick = -1;
       double pick_value = value;
