@@ -96,6 +96,10 @@ struct Relaxation {
   Eigen::MatrixXd factor;         // H by H (leading dimension H): L with Q_C + εI = L Lᵀ in the leading m by m block
   Eigen::VectorXd inverse, z, e;  // 1 / L(c, c); the sign-free optimum on C; L⁻¹1
   Eigen::MatrixXd ys;             // H by H: L⁻¹q_Cj in the first m rows of candidate j's column
+  double z_value = 0;             // the objective at z
+
+  /// The objective at optimum(c, …)'s point: z's less the relaxation's gain ν²/s (no pass over the weights).
+  double optimum_value(const Candidate& c) const { return z_value - c.nu * c.nu / c.s; }
 
   /// The relaxation's optimum on chosen ∪ {j} (z + t·d, t = −ν/s): written to w (H, zero elsewhere) where it has no
   /// negative weight, which makes it the QP's optimum there too (the QP is convex and that point feasible); returns
@@ -151,7 +155,8 @@ void greedy_bounds(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, const std
   const double lambda = (e.head(m).dot(ell.head(m)) - 1.0) / ones;
   z.head(m) = ell.head(m) - lambda * e.head(m);
   backward_in_place(factor.data(), H, m, inverse.data(), z.data());
-  double z_value = 0;
+  double& z_value = relaxation.z_value;
+  z_value = 0;
   for (int a = 0; a < m; ++a) {
     double row = 0;
     for (int c = 0; c < m; ++c) row += q(chosen[a], chosen[c]) * z(c);
@@ -407,16 +412,18 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
       if (candidates.empty()) break;  // no single handle lowers the objective
       greedy_bounds(q, l, chosen, value, candidates, relaxation);
       stable_insertion_sort(candidates.begin(), candidates.end(),
-                       [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
+                            [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
       int pick = -1;
+      bool pick_relaxed = false;
       double pick_value = value;
       for (const Candidate& c : candidates) {
         if (pick >= 0 && value - pick_value >= c.bound) break;
-        // The relaxation's optimum where it is feasible (most candidates: no active-set solve), else the QP from x
-        // (optimal on `chosen`) with j free.
+        // The relaxation's optimum where it is feasible (most candidates: no active-set solve; its value in closed
+        // form), else the QP from x (optimal on `chosen`) with j free.
         double v;
-        if (relaxation.optimum(c, chosen, xt)) {
-          v = qp_value(q, l, xt);
+        const bool relaxed = relaxation.optimum(c, chosen, xt);
+        if (relaxed) {
+          v = relaxation.optimum_value(c);
         } else {
           trial = chosen;
           trial.push_back(c.handle);
@@ -426,13 +433,15 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
         if (v < pick_value) {
           pick_value = v;
           pick = c.handle;
+          pick_relaxed = relaxed;
           pick_x = xt;
         }
       }
       if (pick < 0) break;
       chosen.push_back(pick);
       x = pick_x;
-      value = pick_value;
+      // (The closed form carries the ridge's rounding: the chosen point's value is summed once, exactly.)
+      value = pick_relaxed ? qp_value(q, l, x) : pick_value;
     }
     consider(x, value);
   }
