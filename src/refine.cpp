@@ -143,7 +143,7 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // the weights, then the weights given the transforms (and the rest positions), and is accelerated in one of two ways:
   // - extrapolation: the state moved on along the pass's own change, x + step·(x_pass − x), kept when its objective
   //   is lower than the pass's (as in Step 2; measured on horse-gallop H=30 rigid K=4 after 50 limited passes: 1.165
-  //   against 1.172 without);
+  //   against 1.172 without); with a limit K, only after the passes that keep the supports;
   // - Anderson acceleration (detail/anderson.h) of the map from transforms to the next pass's transforms, where the
   //   weights are unlimited and the passes many (the handles' placement before a limit K, a rigid refinement): the
   //   weights are solved for the accelerated transforms and kept when the objective falls below the last state's,
@@ -195,7 +195,11 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
         history.push_back(current);  // one entry per pass, as RefineResult::history promises
         break;
       }
-      if (acceleration == Acceleration::extrapolation) {  // `before` becomes the extrapolated state
+      // Not after a pass that chose the supports again: `before` has the old ones, so the line through both states
+      // leads nowhere (on horse-gallop H=30 `--rigid -K 4` every such extrapolation was rejected, its objective 8–70 %
+      // above the pass's, and halved the step of the passes after it).
+      const bool chose_supports = limited && !keep_supports;
+      if (acceleration == Acceleration::extrapolation && !chose_supports) {  // `before` becomes the extrapolated state
         before->extrapolate_past(*refiner, step);
         const double tried = before->objective();
         if (tried < next) {
