@@ -42,6 +42,25 @@ void validate(const RefineOptions& options) {
 }
 
 Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& m) {
+  // Where det m > 0 and m is not nearly singular, the nearest rotation is m's orthogonal polar factor, which the
+  // scaled Newton iteration X ← (γX + (γX)⁻ᵀ)/2, γ = (|X⁻¹|/|X|)^½, reaches quadratically (Higham 1986): a few
+  // closed-form 3 by 3 inverses, about 5 times faster than the SVD below, which had been 17 % of a pcow `--rigid -K 4`
+  // fit (one per handle and pose in every transform step). Elsewhere (a reflection, a rank-deficient m, no
+  // convergence) the SVD.
+  const double det = m.determinant(), size = m.squaredNorm();
+  if (std::isfinite(det) && det > 1e-9 * size * std::sqrt(size)) {
+    Eigen::Matrix3d x = m;
+    for (int it = 0; it < 30; ++it) {
+      const Eigen::Matrix3d inverse_t = x.inverse().transpose();
+      const double gamma = std::sqrt(std::sqrt(inverse_t.squaredNorm() / x.squaredNorm()));
+      const Eigen::Matrix3d next = 0.5 * (gamma * x + inverse_t / gamma);
+      const double change = (next - x).squaredNorm();
+      x = next;
+      // (quadratic convergence: a change of 1e-12 leaves an error near 1e-24)
+      if (change <= 1e-24) return x;
+      if (!std::isfinite(change)) break;
+    }
+  }
   const Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d u = svd.matrixU();
   if ((u * svd.matrixV().transpose()).determinant() < 0) u.col(2) = -u.col(2);

@@ -87,6 +87,36 @@ TEST(Refine, NearestRotationIsAProperRotation) {
   EXPECT_LT((nearest_rotation(q) - q).norm(), 1e-12);
 }
 
+// Newton's iteration where det > 0, the SVD elsewhere: either way a rotation R maximising tr(Rᵀm) (the nearest one),
+// checked against the SVD's answer on matrices of singular values 1, e, e·f (e, f from 1 to 1e-6, some with det < 0,
+// some rank-deficient).
+TEST(Refine, NearestRotationMatchesTheSvdsOnIllConditionedMatrices) {
+  std::mt19937 random(3);
+  std::normal_distribution<double> normal;
+  for (int t = 0; t < 2000; ++t) {
+    Eigen::Matrix3d a;
+    for (int k = 0; k < 9; ++k) a.data()[k] = normal(random);
+    const Eigen::JacobiSVD<Eigen::Matrix3d> frame(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    const double e = std::pow(10.0, -(t % 7)), f = std::pow(10.0, -((t / 7) % 7));
+    Eigen::Vector3d sigma(1.0, e, e * f);
+    if (t % 5 == 0) sigma(2) = -sigma(2);
+    if (t % 13 == 0) sigma(2) = 0;
+    const Eigen::Matrix3d m = 2.5 * frame.matrixU() * sigma.asDiagonal() * frame.matrixV().transpose();
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d u = svd.matrixU();
+    if ((u * svd.matrixV().transpose()).determinant() < 0) u.col(2) = -u.col(2);
+    const Eigen::Matrix3d reference = u * svd.matrixV().transpose();
+    const Eigen::Matrix3d r = nearest_rotation(m);
+    ASSERT_LT((r.transpose() * r - Eigen::Matrix3d::Identity()).norm(), 1e-12) << t;
+    ASSERT_NEAR(r.determinant(), 1.0, 1e-12) << t;
+    ASSERT_GE((r.transpose() * m).trace(), (reference.transpose() * m).trace() - 1e-12 * m.norm()) << t;
+    // Where the answer is unique and well conditioned, the same rotation.
+    if (sigma(2) > 1e-4) {
+      ASSERT_LT((r - reference).norm(), 1e-10) << t;
+    }
+  }
+}
+
 // The weight step takes each vertex's minimiser over the affine hull wherever it has no negative weight (computed 16
 // vertices at a time) and the active-set solver elsewhere: either way the simplex QP's optimum, whatever the start.
 TEST(Refine, TheWeightStepFindsTheSameOptimumFromDenseAndFromSparseStarts) {

@@ -126,7 +126,8 @@ void solve_weights(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses, co
 Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::MatrixXd& poses,
                                  const Eigen::MatrixXd& weights);
 
-/// The closest rotation to a 3 by 3 matrix (polar decomposition by SVD; det = +1).
+/// The closest rotation to a 3 by 3 matrix (its polar factor by Newton's iteration where det > 0, else by SVD;
+/// det = +1).
 Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& m);
 
 }  // namespace hyperskin
