@@ -365,9 +365,18 @@ double solve_vertex_weights(const Eigen::MatrixXd& q, const Eigen::VectorXd& l, 
       best = v;
     }
   };
-  ranked.resize(H);
-  std::iota(ranked.begin(), ranked.end(), 0);
-  stable_insertion_sort(ranked.begin(), ranked.end(), [&](int a, int b) { return x(a) > x(b); });
+  // The handles by decreasing unconstrained weight, ties in index order: the positive weights (about half) sorted,
+  // then the others (all zero, as a rule: already in order). Every positive one comes before every other, so this is
+  // the stable sort of all H, with a fraction of its moves.
+  ranked.clear();
+  for (int j = 0; j < H; ++j)
+    if (x(j) > 0) ranked.push_back(j);
+  const auto positive = static_cast<std::ptrdiff_t>(ranked.size());
+  for (int j = 0; j < H; ++j)
+    if (!(x(j) > 0)) ranked.push_back(j);
+  auto larger = [&](int a, int b) { return x(a) > x(b); };
+  stable_insertion_sort(ranked.begin(), ranked.begin() + positive, larger);
+  stable_insertion_sort(ranked.begin() + positive, ranked.end(), larger);
   if (static_cast<int>(current_support.size()) <= K) {
     xt = w;
     consider(xt, simplex_qp(q, l, current_support, xt));
