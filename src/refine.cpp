@@ -215,8 +215,8 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
         break;
       }
       // Not after a pass that chose the supports again: `before` has the old ones, so the line through both states
-      // leads nowhere (on horse-gallop H=30 `--rigid -K 4` every such extrapolation was rejected, its objective 8–70 %
-      // above the pass's, and halved the step of the passes after it).
+      // mostly leads nowhere (horse-gallop H=30 `--rigid -K 4`: 21 of 24 rejected, objectives up to 78 % above the
+      // pass's, each rejection halving the step of the passes after it; the same error per pass without them).
       const bool chose_supports = limited && !keep_supports;
       if (acceleration == Acceleration::extrapolation && !chose_supports) {  // `before` becomes the extrapolated state
         before->extrapolate_past(*refiner, step);
