@@ -428,11 +428,8 @@ void Refiner::weights(bool keep_supports) {
         }
         systems.compute(vbar_g, poses_g, 0, e - b, q_all, l_all);
       }
-      // With keep_supports, each vertex fills only its support's entries of q and l, the only ones its QP reads
-      // (simplex_qp touches the allowed handles alone); the rest keep earlier vertices' values. Zeroing all H² of them
-      // per vertex was 1.5 % of a horse-gallop `--rigid -K 4` run.
-      Eigen::MatrixXd q = Eigen::MatrixXd::Zero(H_, H_);
-      Eigen::VectorXd l = Eigen::VectorXd::Zero(H_), w(H_), none;
+      Eigen::MatrixXd q(H_, H_);
+      Eigen::VectorXd l(H_), w(H_), none;
       std::vector<int> support;
       for (int k = b; k < e; ++k) {
         const int i = members[k];
@@ -441,6 +438,8 @@ void Refiner::weights(bool keep_supports) {
           support.clear();
           for (int j = 0; j < H_; ++j)
             if (w(j) > 0) support.push_back(j);
+          q.setZero();
+          l.setZero();
           systems.vertex_on(vbar_.col(i), poses_.col(i), support, q, l);
         } else {
           q = Eigen::Map<const Eigen::MatrixXd>(q_all.col(k - b).data(), H_, H_);
