@@ -384,7 +384,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     }
   }
 
-  // The main iteration, until the objective stalls over a window of iterations. The flat kept is the one with the
+  // The main iteration, until the objective stalls over a window of iterations (none above the innermost coarse
+  // level with coarse_only). The flat kept is the one with the
   // lowest plain error seen (the weighted objective can fall while the plain error rises).
   State current = std::move(start.state);
   Eigen::MatrixXd best_flat = current.flat;  // (only the flat: its coordinates are 8·H·N bytes)
@@ -394,7 +395,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   std::vector<double> objectives = {current.objective};
   Iteration iterate(solver, options);
   int iteration = 0;
-  while (iteration < options.max_iterations && !stop && current.error > floor) {
+  const int max_iterations = options.coarse_only && !picked.empty() ? 0 : options.max_iterations;
+  while (iteration < max_iterations && !stop && current.error > floor) {
     current = iterate(current);
     ++iteration;
     objectives.push_back(current.objective);

@@ -302,9 +302,14 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
 
 FitOptions effective_options(const FitOptions& options) {
   FitOptions out = options;
-  // A rigid refinement takes from Step 2's flat only its rigid points and largest weights: the starts made of rigid
-  // motions suffice there (ClosestFlatOptions::rigid_starts).
-  if (out.refine.rigid) out.closest_flat.rigid_starts = true;
+  // A rigid refinement takes from Steps 2 and 3 only a start (the flat's rigid points and the largest weights): the
+  // starts made of rigid motions suffice there (ClosestFlatOptions::rigid_starts), and the coarse levels' flat and
+  // simplex (coarse_only).
+  if (out.refine.rigid) {
+    out.closest_flat.rigid_starts = true;
+    out.closest_flat.coarse_only = true;
+    out.simplex.coarse_only = true;
+  }
   return out;
 }
 

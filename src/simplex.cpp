@@ -82,7 +82,10 @@ SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& h
   const auto started = std::chrono::steady_clock::now();
 
   Eigen::MatrixXd x;
-  if (options.subsample_points > 0 && n > 2 * options.subsample_points) {
+  const bool coarse_level = options.subsample_points > 0 && n > 2 * options.subsample_points;
+  // With coarse_only, the coarse level's simplex (grown to enclose every point) is the result.
+  const int sweeps = coarse_level && options.coarse_only ? 0 : options.max_sweeps;
+  if (coarse_level) {
     // Coarse to fine: the minimum-volume simplex of a spread subset of the points, grown to enclose them all, is a far better
     // start than the extreme points' simplex (whose first sweep dominated the cost: 2.5 of 4.9 s on horse-gallop).
     // max(subsample_points, N/10) points, which have a coarse level of their own by the same rule.
@@ -111,7 +114,7 @@ SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& h
   SimplexResult result;
   double last_det = initial_det;
   int stalled = 0;
-  for (int sweep = 0; sweep < options.max_sweeps; ++sweep) {
+  for (int sweep = 0; sweep < sweeps; ++sweep) {
     // Each row LP moves facet j together with the last facet. Rotating which facet is last (a relabelling of the
     // corners: |det X| and 1ᵀX = e_lastᵀ are unchanged) lets every pair of facets move together over the sweeps,
     // which frees the cyclic scheme from points where no move of (j, fixed last) helps.
@@ -198,7 +201,7 @@ SimplexResult min_volume_simplex_of(RowLpSolver solver, const Eigen::MatrixXd& h
     last_det = det;
     if (stalled >= std::min(d + 1, 4)) break;  // sweeps with different last facets in a row gained nothing
   }
-  if (options.joint_steps > 0 && d + 1 <= options.joint_max_handles) {
+  if (sweeps > 0 && options.joint_steps > 0 && d + 1 <= options.joint_max_handles) {
     enclose(x, hom);
     auto report = [&](int step, double gained) {
       if (!progress) return true;

@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -546,16 +547,34 @@ TEST_F(Cli, AFullDiskIsAnIoErrorAndLeavesNoOutput) {
 TEST_F(Cli, CtrlCStopsTheFitAndLeavesNoOutput) {
   ASSERT_EQ(run("example -q " + q(dir_ / "big") + " --bones 8 --poses 40 --rings 1000 --noise 1e-3").code, 0);
   const fs::path out = dir_ / "rig";
+  // The interrupt comes once Step 2 reports its fifth iteration on all vertices (of about 70; its progress lines on
+  // stderr, read through a pipe), not after a fixed delay: this fit takes under a second on an idle machine of 2
+  // cores, so a delay of 1.5 s had let it finish first.
+  int pipe_ends[2];
+  ASSERT_EQ(pipe(pipe_ends), 0);
   const pid_t child = fork();
   ASSERT_GE(child, 0);
   if (child == 0) {
+    dup2(pipe_ends[1], STDERR_FILENO);
+    close(pipe_ends[0]);
+    close(pipe_ends[1]);
     const std::string rest = (dir_ / "big/rest.obj").string(), poses = (dir_ / "big/poses").string();
-    execl(HYPERSKIN_CLI, HYPERSKIN_CLI, "fit", "-q", "--rest", rest.c_str(), "-H", "8", "--flat-tol", "0",
+    execl(HYPERSKIN_CLI, HYPERSKIN_CLI, "fit", "-v", "--rest", rest.c_str(), "-H", "8", "--flat-tol", "0",
           "--flat-max-iters", "100000", "-o", out.c_str(), poses.c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  close(pipe_ends[1]);
+  FILE* progress = fdopen(pipe_ends[0], "r");
+  ASSERT_NE(progress, nullptr);
+  char line[4096];
+  bool seen = false;
+  while (!seen && std::fgets(line, sizeof line, progress))
+    seen = std::string(line).find("[step 2  ] iteration 5 ") != std::string::npos;
   kill(child, SIGINT);
+  while (std::fgets(line, sizeof line, progress)) {
+  }  // (read to the end, so that the child never waits on a full pipe)
+  std::fclose(progress);
+  EXPECT_TRUE(seen) << "no fifth iteration of Step 2 in the fit's progress";
   int status = 0;
   ASSERT_EQ(waitpid(child, &status, 0), child);
   ASSERT_TRUE(WIFEXITED(status));
@@ -611,7 +630,7 @@ TEST_F(Cli, EveryDeclaredOptionIsInTheHelpWithItsDefaultAndInTheReport) {
     }
     EXPECT_NE(report.find("\"" + std::string(info.name) + "\": "), std::string::npos) << info.name << " not in report";
   });
-  EXPECT_EQ(count, 30);
+  EXPECT_EQ(count, 32);
 }
 
 TEST_F(Cli, ByDefaultOneLinePerStageAndTheLastNamesTheFiles) {

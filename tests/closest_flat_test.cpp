@@ -267,6 +267,44 @@ TEST(ClosestFlat, RigidStartsSkipThePcaStartsWhereTheOthersApply) {
   EXPECT_EQ(single.start, "pca");
 }
 
+// With coarse_only (a rigid refinement's Step 2) the iterations run on the coarse level alone and every vertex is
+// projected onto its flat; an exact rig's flat is still exact, and without a coarse level nothing changes.
+TEST(ClosestFlat, CoarseOnlyIteratesOnTheCoarseLevelAlone) {
+  const SyntheticAnimation s = eight_bone_tube(200, 1e-4);  // 4800 vertices: a coarse level of 2000
+  const Animation& a = s.animation;
+  ASSERT_FALSE(coarse_vertices(a.num_vertices(), a.num_poses(), 2000, 8).empty());
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  ClosestFlatOptions o;
+  const ClosestFlatResult plain = fit_closest_flat(a, t.transforms, t.errors, 8, o);
+  o.coarse_only = true;
+  const ClosestFlatResult coarse = fit_closest_flat(a, t.transforms, t.errors, 8, o);
+  EXPECT_GT(plain.iterations, 0);
+  EXPECT_EQ(coarse.iterations, 0);
+  EXPECT_TRUE(coarse.history.empty());
+  EXPECT_GT(coarse.coarse_iterations, 0);
+  EXPECT_EQ(coarse.coarse_iterations, plain.coarse_iterations);  // the same coarse level, run the same way
+  // The full run starts from that flat and keeps the best it sees.
+  EXPECT_LE(plain.squared_error, coarse.squared_error);
+  Eigen::MatrixXd coords;
+  Eigen::VectorXd errors;
+  project_onto_flat(a, coarse.flat, coords, errors);
+  EXPECT_NEAR(errors.sum(), coarse.squared_error, 1e-6 * coarse.squared_error);
+  EXPECT_LT((coords - coarse.coords).cwiseAbs().maxCoeff(), 1e-6);
+
+  const SyntheticAnimation exact = eight_bone_tube(200, 0.0);
+  const VertexTransformsResult te = estimate_vertex_transforms(exact.animation);
+  EXPECT_LT(fit_closest_flat(exact.animation, te.transforms, te.errors, 8, o).squared_error,
+            1e-12 * exact.animation.poses.squaredNorm());
+
+  const SyntheticAnimation small = eight_bone_tube(12, 1e-4);  // 288 vertices: no coarse level
+  const VertexTransformsResult ts = estimate_vertex_transforms(small.animation);
+  const ClosestFlatResult small_coarse = fit_closest_flat(small.animation, ts.transforms, ts.errors, 8, o);
+  o.coarse_only = false;
+  const ClosestFlatResult small_plain = fit_closest_flat(small.animation, ts.transforms, ts.errors, 8, o);
+  EXPECT_GT(small_coarse.iterations, 0);
+  EXPECT_EQ(small_coarse.flat, small_plain.flat);
+}
+
 TEST(ClosestFlat, RejectsBadArguments) {
   const SyntheticAnimation s = noisy_tube(0.0);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);

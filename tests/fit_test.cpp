@@ -366,8 +366,8 @@ double exact_fit_error(const Animation& a, int handles, bool rigid = false, int 
 }
 
 /// 8 bones, every vertex on its 4 largest true weights (renormalised), and the poses skinned with that rig.
-Animation four_influences(int poses = 40, unsigned seed = 27) {
-  SyntheticAnimation s = rigid_tube(8, poses, seed, 40);
+Animation four_influences(int poses = 40, unsigned seed = 27, int rings = 40) {
+  SyntheticAnimation s = rigid_tube(8, poses, seed, rings);
   Rig rig = s.truth;
   for (int i = 0; i < rig.weights.rows(); ++i) {
     Eigen::VectorXd w = rig.weights.row(i).transpose();
@@ -415,6 +415,34 @@ TEST(ExactRig, BoneThatMovesInFewPoses) {
     EXPECT_LT(exact_fit_error(a, 4), 1e-3) << "seed " << seed;
     EXPECT_LT(exact_fit_error(a, 4, true), 1e-3) << "seed " << seed << ", rigid";
   }
+}
+
+// On meshes large enough for coarse levels (over 4000 vertices) a rigid fit's Steps 2 and 3 stop at the coarse level
+// (effective_options: coarse_only); the rigid refinement must still reach the exact rig: three pieces, 4 influences
+// of 8 bones with K = 4, a bone that moves in 3 of 30 poses.
+TEST(ExactRig, RigidFitsStillExactWhereStepsTwoAndThreeStopAtTheCoarseLevel) {
+  auto rigid_fit = [](const Animation& a, int handles, int max_influences) {
+    FitOptions fo;
+    fo.handles = handles;
+    fo.refine.rigid = true;
+    fo.refine.max_influences = max_influences;
+    EXPECT_FALSE(coarse_vertices(a.num_vertices(), a.num_poses(), fo.closest_flat.subsample_vertices, handles).empty());
+    const FitResult r = fit(a, fo);
+    expect_valid_weights(r.rig.weights);
+    EXPECT_EQ(r.flat_iterations, 0);  // none on all vertices
+    return r.metrics.e_rms;
+  };
+  const Animation pieces =
+      side_by_side({rigid_tube(2, 60, 21, 100), rigid_tube(1, 60, 22, 100), rigid_tube(1, 60, 23, 100)});
+  ASSERT_EQ(pieces.num_vertices(), 4800);
+  EXPECT_LT(rigid_fit(pieces, 4, 0), 1e-3);
+  EXPECT_LT(rigid_fit(four_influences(40, 27, 300), 8, 4), 1e-3);
+  SyntheticAnimation s = rigid_tube(4, 30, 26, 300, 0.6, 0.1);
+  Rig rig = s.truth;
+  for (int p = 0; p < 27; ++p) rig.transforms.block(12 * p, 3, 12, 1) = rig.transforms.block(12 * p, 2, 12, 1);
+  Animation late = s.animation;
+  late.poses = skin(late.rest, rig);
+  EXPECT_LT(rigid_fit(late, 4, 0), 1e-3);
 }
 
 TEST(ExactRig, FourInfluences) { EXPECT_LT(exact_fit_error(four_influences(), 8), 1e-3); }

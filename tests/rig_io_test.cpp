@@ -186,7 +186,7 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
     EXPECT_EQ(place[std::string(info.name)].get<std::remove_cvref_t<decltype(*value)>>(), *value) << info.name;
     ++checked;
   });
-  EXPECT_EQ(checked, 30);
+  EXPECT_EQ(checked, 32);
   EXPECT_EQ(report["parameters"]["refine"]["smooth"], 2.5);
   EXPECT_EQ(report["metrics"]["e_rms"], r.metrics.e_rms);
   EXPECT_EQ(report["inputs"]["vertices"], a.num_vertices());
@@ -203,7 +203,7 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
 }
 
 TEST(Report, RecordsTheOptionsTheFitRanWith) {
-  // --rigid turns on Step 2's rigid starts (effective_options): the report says so, so that its parameters, given
+  // --rigid turns on Step 2's rigid starts and Steps 2 and 3's coarse_only (effective_options): the report says so, so that its parameters, given
   // again, describe the same fit.
   SyntheticOptions s;
   s.handles = 2;
@@ -219,8 +219,14 @@ TEST(Report, RecordsTheOptionsTheFitRanWith) {
   const FitResult r = fit(a, o);
   const nlohmann::json report = nlohmann::json::parse(io::fit_report_json(a, o, r, io::RunInfo{}));
   EXPECT_EQ(report["parameters"]["closest_flat"]["rigid_starts"], true);
+  EXPECT_EQ(report["parameters"]["closest_flat"]["flat_coarse_only"], true);
+  EXPECT_EQ(report["parameters"]["simplex"]["simplex_coarse_only"], true);
   EXPECT_EQ(report["parameters"]["refine"]["rigid"], true);
   EXPECT_TRUE(effective_options(o).closest_flat.rigid_starts);
+  EXPECT_TRUE(effective_options(o).closest_flat.coarse_only);
+  EXPECT_TRUE(effective_options(o).simplex.coarse_only);
   o.refine.rigid = false;
   EXPECT_FALSE(effective_options(o).closest_flat.rigid_starts);
+  EXPECT_FALSE(effective_options(o).closest_flat.coarse_only);
+  EXPECT_FALSE(effective_options(o).simplex.coarse_only);
 }

@@ -85,6 +85,43 @@ TEST(Simplex, ManyPointsRecoverTheSimplexTooWhenTheNearestAreCheckedFirst) {
   EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9);
 }
 
+TEST(Simplex, CoarseOnlyKeepsTheCoarseLevelsSimplexGrownToEncloseEveryPoint) {
+  // 10 000 points: a coarse level of 2000. With coarse_only every sweep runs there; the result still encloses and
+  // reproduces every point, with a volume no smaller than the full run's. Without a coarse level nothing changes.
+  const int d = 4;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd corners(d, d + 1);
+  for (int k = 0; k < corners.size(); ++k) corners.data()[k] = gauss(rng);
+  Eigen::MatrixXd bary(d + 1, 10000);
+  bary << sparse_barycentric(10000, d + 1, 3, 23);
+  const Eigen::MatrixXd points = corners * bary;
+  auto volume = [](const Eigen::MatrixXd& c) {
+    Eigen::MatrixXd h(c.rows() + 1, c.cols());
+    h << c, Eigen::RowVectorXd::Ones(c.cols());
+    return std::abs(h.determinant());
+  };
+  SimplexOptions o;
+  o.coarse_only = true;
+  int coarse_sweeps = 0, fine_sweeps = 0;
+  const SimplexResult r = min_volume_simplex(points, o, [&](const Progress& p) {
+    if (p.message.find("sweep") != std::string::npos) ++(p.message.rfind("coarse", 0) == 0 ? coarse_sweeps : fine_sweeps);
+    return true;
+  });
+  EXPECT_GT(coarse_sweeps, 0);
+  EXPECT_EQ(fine_sweeps, 0);
+  EXPECT_GE(r.weights.minCoeff(), 0.0);
+  EXPECT_LT((r.weights.rowwise().sum().array() - 1.0).abs().maxCoeff(), 1e-12);
+  EXPECT_LT((r.corners * r.weights.transpose() - points).cwiseAbs().maxCoeff(), 1e-9);
+  const SimplexResult full = min_volume_simplex(points);
+  EXPECT_GE(volume(r.corners), (1 - 1e-9) * volume(full.corners));
+
+  o.subsample_points = 0;
+  const SimplexResult direct = min_volume_simplex(points, o);
+  o.coarse_only = false;
+  EXPECT_EQ(direct.corners, min_volume_simplex(points, o).corners);
+}
+
 TEST(RowLp, ChecksEveryPointOnceTheNearestOnesHold) {
   // The row LP of facet 0 (with the last facet) for points in a triangle, from a triangle twice as large. Told to
   // check first the points farthest from the facets (none of which an answer violates), it must still bring in the

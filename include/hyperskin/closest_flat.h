@@ -62,6 +62,12 @@ struct ClosestFlatOptions {
   /// to 0.23 s less, and every exact-rig test passes with it even for dense fits (but horse-gallop's dense fit ends
   /// at E_RMS 0.0987 instead of 0.0933: its best start is a PCA one).
   bool rigid_starts = false;
+  /// Stop at the innermost coarse level (subsample_vertices): iterate there only, then project every vertex onto that
+  /// flat, with no iterations on the levels above it. fit() sets it for a rigid refinement, which takes from the flat
+  /// only a start: measured on horse-gallop H=30, cat-poses H=25 and a 10008-vertex, 175-pose animation H=40 with
+  /// `--rigid -K 4` (median of 3), the same rigs in 0.13, 0.10 and 0.53 s less (with simplex's coarse_only). No
+  /// effect without a coarse level.
+  bool coarse_only = false;
 };
 
 /// The declarations of ClosestFlatOptions (options.h).
@@ -91,6 +97,9 @@ inline constexpr std::array kClosestFlatOptions = {
     declare("rigid_starts", &ClosestFlatOptions::rigid_starts, OptionGroup::solver, any_value(),
             "Step 2: only the starts made of rigid motions (rigid clusters, the trajectories' blend structure; PCA "
             "only where neither applies); always with --rigid"),
+    declare("flat_coarse_only", &ClosestFlatOptions::coarse_only, OptionGroup::solver, any_value(),
+            "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; always "
+            "with --rigid"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),

@@ -37,6 +37,11 @@ struct SimplexOptions {
   /// N/10) points spread over the index range (grown to enclose all), found the same way (so 200 000 points go
   /// through 20 000 and 2000). 0 = off.
   int subsample_points = 2000;
+  /// Stop at the innermost coarse level (subsample_points): its simplex, grown to enclose every point, with no sweeps
+  /// or joint steps on the levels above it (any enclosing simplex reproduces the flat; it is only less sparse). fit()
+  /// sets it for a rigid refinement, which takes from Step 3 only a start (see ClosestFlatOptions::coarse_only). No
+  /// effect without a coarse level.
+  bool coarse_only = false;
 };
 
 /// The declarations of SimplexOptions (options.h).
@@ -53,6 +58,9 @@ inline constexpr std::array kSimplexOptions = {
             "Step 3: the joint steps run only for H up to this (each costs seconds at H = 30)"),
     declare("simplex_coarse", &SimplexOptions::subsample_points, OptionGroup::solver, closed(0),
             "Step 3: with more than twice this many vertices, start from the simplex of a subset (0 = off)"),
+    declare("simplex_coarse_only", &SimplexOptions::coarse_only, OptionGroup::solver, any_value(),
+            "Step 3: the innermost coarse level's simplex, grown to enclose every vertex, with no sweeps on all of "
+            "them; always with --rigid"),
 };
 constexpr const auto& declarations(std::type_identity<SimplexOptions>) { return kSimplexOptions; }
 static_assert(field_count<SimplexOptions>() == kSimplexOptions.size(),

@@ -117,14 +117,18 @@ def test_progress_can_stop_and_its_exceptions_come_back(example):
 def test_ctrl_c_stops_the_fit_with_keyboard_interrupt(tmp_path):
     if not CLI:
         pytest.skip("HYPERSKIN_CLI is not set")
-    subprocess.run([CLI, "example", "-q", str(tmp_path / "big"), "--bones", "6", "--poses", "20", "--rings", "150"],
+    # A fit that takes over a second on 2 threads (1.35 s on the development machine: 14400 vertices, 40 poses, 174
+    # passes), interrupted after 0.3 s. (The earlier 3600 vertices and 20 poses took 0.36 s, so the interrupt came
+    # after the fit wherever the machine was not loaded.)
+    subprocess.run([CLI, "example", "-q", str(tmp_path / "big"), "--bones", "6", "--poses", "40", "--rings", "600"],
                    check=True)
     rest, poses, faces, _ = hyperskin.read_animation(tmp_path / "big/poses", rest=str(tmp_path / "big/rest.obj"))
-    timer = threading.Timer(0.5, _thread.interrupt_main)
+    timer = threading.Timer(0.3, _thread.interrupt_main)
     started = time.monotonic()
     timer.start()
     with pytest.raises(KeyboardInterrupt):
-        hyperskin.fit(rest, poses, faces, handles=6, rigid=True, max_influences=2, refine_iters=100000, refine_tol=0.0)
+        hyperskin.fit(rest, poses, faces, handles=6, rigid=True, max_influences=2, refine_iters=100000, refine_tol=0.0,
+                      threads=2)
     assert time.monotonic() - started < 30
 
 
@@ -249,7 +253,7 @@ def test_every_option_is_a_keyword_with_its_declared_default():
     import inspect
 
     parameters = inspect.signature(hyperskin.fit).parameters
-    assert len(hyperskin.OPTIONS) == 30
+    assert len(hyperskin.OPTIONS) == 32
     for name, (section, default, help) in hyperskin.OPTIONS.items():
         assert name in parameters, name
         assert parameters[name].default == default, name
