@@ -15,7 +15,7 @@ endfunction()
 
 foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test scene_test fit_test simplex_test
     closest_flat_test vertex_transforms_test metrics_test refine_test cli_test cli_input_test html_report_test
-    quantize_test hsk_test compress_test partial_fit_test skeleton_test)
+    quantize_test hsk_test compress_test partial_fit_test skeleton_test rigid_clustering_test)
   hyperskin_test(${t})
 endforeach()
 
@@ -35,10 +35,12 @@ foreach(t scene_test cli_test)
 endforeach()
 target_link_libraries(scene_test PRIVATE TinyGLTF::TinyGLTF)
 
-# Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers.
+# Tests that check internal pieces (src/detail): Step 2's normal equations, Step 3's two row-LP solvers, the rigid
+# clustering's bounds.
 target_include_directories(closest_flat_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(simplex_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(refine_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(rigid_clustering_test PRIVATE ${PROJECT_SOURCE_DIR}/src)
 # report.json and the HTML report's data are parsed back.
 target_link_libraries(rig_io_test PRIVATE nlohmann_json::nlohmann_json)
 target_link_libraries(html_report_test PRIVATE nlohmann_json::nlohmann_json)

@@ -3,8 +3,11 @@
 #include <hyperskin/refine.h>
 #include <hyperskin/types.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <cmath>
 #include <limits>
+#include <numeric>
 
 #include "parallel.h"
 
@@ -107,14 +110,17 @@ void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& pos
 void rigid_kmeans(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int rounds, const Eigen::MatrixXd* fallback,
                   std::vector<int>& label, Eigen::MatrixXd& transforms) {
   fit_cluster_motions(vbar, poses, label, fallback, transforms);
+  // After the first rounds few vertices change cluster (pcow H=18: 250, 143, 89, ... 4, 0 of 2904), and the bounds
+  // spare most of the others their distances.
+  MotionBounds bounds;
   for (int round = 0; round < rounds; ++round) {
-    if (relabel_by_motion(vbar, poses, transforms, label) == 0) break;
+    if (relabel_by_motion(vbar, poses, transforms, label, &bounds) == 0) break;
     fit_cluster_motions(vbar, poses, label, nullptr, transforms);
   }
 }
 
 int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
-                      std::vector<int>& label) {
+                      std::vector<int>& label, MotionBounds* bounds) {
   const int n = static_cast<int>(vbar.cols()), H = static_cast<int>(transforms.cols());
   const int rows = static_cast<int>(poses.rows());
   // Handle j's error at vertex i, |M_j v̄_i − v'_i|² with M_j its 3P by 4 transforms, is v̄_iᵀ G_j v̄_i − 2 v̄_iᵀ M_jᵀ v'_i
@@ -128,18 +134,64 @@ int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
     stacked.middleCols(4 * j, 4) = t.transpose();
     gram[j] = t * t.transpose();
   }
+  // The vertices to compute: all, or those whose bounds, moved by the motions' changes, no longer separate their
+  // handle from the others. Handle j's motion change D_j (3P by 4) moves vertex i's distance by at most |D_j v̄_i|
+  // (the triangle inequality), which is √(v̄_iᵀ D_jᵀD_j v̄_i): a 4 by 4 quadratic form per handle.
+  const bool bounded = bounds && bounds->transforms.rows() == transforms.rows() &&
+                       bounds->transforms.cols() == H && static_cast<int>(bounds->upper.size()) == n;
+  std::vector<int> todo;
+  if (bounded) {
+    std::vector<Eigen::Matrix4d> moved(H);  // D_jᵀD_j
+    for (int j = 0; j < H; ++j) {
+      const Eigen::VectorXd d = transforms.col(j) - bounds->transforms.col(j);
+      const Eigen::Map<const Eigen::Matrix<double, 4, Eigen::Dynamic>> dj(d.data(), 4, rows);
+      moved[j] = dj * dj.transpose();
+    }
+    std::vector<char> compute(n, 0);
+    parallel_blocks(n, kVertexBlock, [&](int b, int e) {
+      for (int i = b; i < e; ++i) {
+        const Eigen::Vector4d v = vbar.col(i);
+        double* lower = bounds->lower.data() + static_cast<size_t>(i) * H;
+        // (a hair more than each change, for its rounding)
+        auto change = [&](int j) { return std::sqrt(std::max(v.dot(moved[j] * v), 0.0)) * (1 + 1e-9) + 1e-300; };
+        const double upper = bounds->upper[i] += change(label[i]);
+        bool settled = true;
+        for (int j = 0; j < H; ++j) {
+          if (j == label[i]) continue;
+          lower[j] -= change(j);
+          settled = settled && upper < lower[j];
+        }
+        compute[i] = !settled;
+      }
+    });
+    for (int i = 0; i < n; ++i)
+      if (compute[i]) todo.push_back(i);
+  } else {
+    todo.resize(n);
+    std::iota(todo.begin(), todo.end(), 0);
+    if (bounds) bounds->upper.assign(n, 0.0), bounds->lower.assign(static_cast<size_t>(n) * H, 0.0);
+  }
+  const int count = static_cast<int>(todo.size());
+  const bool all = count == n;
   int changed = 0;
-  parallel_blocks(n, kVertexBlock, [&](int b, int e) {
-    thread_local Eigen::MatrixXd projections;  // 4H by block: M_jᵀ v'_i
+  parallel_blocks(count, kVertexBlock, [&](int b, int e) {
+    thread_local Eigen::MatrixXd projections, gathered;  // 4H by block: M_jᵀ v'_i; the block's poses
     thread_local std::vector<int> close;
-    projections.noalias() = stacked.transpose() * poses.middleCols(b, e - b);
-    for (int i = b; i < e; ++i) {
+    thread_local Eigen::VectorXd estimate;
+    if (all) {
+      projections.noalias() = stacked.transpose() * poses.middleCols(b, e - b);
+    } else {
+      gathered.resize(rows, e - b);
+      for (int k = b; k < e; ++k) gathered.col(k - b) = poses.col(todo[k]);
+      projections.noalias() = stacked.transpose() * gathered;
+    }
+    for (int k = b; k < e; ++k) {
+      const int i = todo[k];
       const Eigen::Vector4d v = vbar.col(i);
       const double target = poses.col(i).squaredNorm();
-      thread_local Eigen::VectorXd estimate;
       estimate.resize(H);
       for (int j = 0; j < H; ++j)
-        estimate(j) = v.dot(gram[j] * v) - 2 * v.dot(projections.block<4, 1>(4 * j, i - b)) + target;
+        estimate(j) = v.dot(gram[j] * v) - 2 * v.dot(projections.block<4, 1>(4 * j, k - b)) + target;
       const double margin = 1e-9 * (target + estimate.cwiseAbs().maxCoeff()) + 1e-300;
       const double smallest = estimate.minCoeff();
       close.clear();
@@ -159,6 +211,11 @@ int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
           if (err < best) best = err, pick = j;
         }
       }
+      if (bounds) {  // each estimate is within the margin of the true squared distance
+        bounds->upper[i] = std::sqrt(std::max(estimate(pick) + margin, 0.0));
+        double* lower = bounds->lower.data() + static_cast<size_t>(i) * H;
+        for (int j = 0; j < H; ++j) lower[j] = std::sqrt(std::max(estimate(j) - margin, 0.0));
+      }
       if (pick != label[i]) {
         label[i] = pick;
 #pragma omp atomic
@@ -166,6 +223,10 @@ int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses,
       }
     }
   });
+  if (bounds) {
+    bounds->transforms = transforms;
+    bounds->computed = count;
+  }
   return changed;
 }
 

@@ -37,9 +37,21 @@ void fit_cluster_motions(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& pos
 void rigid_kmeans(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, int rounds, const Eigen::MatrixXd* fallback,
                   std::vector<int>& label, Eigen::MatrixXd& transforms);
 
+/// Elkan's bounds (Elkan 2003) carried from one round of relabel_by_motion to the next: for every vertex an upper
+/// bound on the distance |M_j v̄_i − v'_i| of its own handle's motion and a lower bound on every other handle's, and
+/// the transforms at which they hold. A round moves them by how much each motion changed; a vertex whose upper bound
+/// stays below all its lower ones keeps its handle without computing a distance.
+struct MotionBounds {
+  std::vector<double> upper, lower;  // N; N by H (vertex-major)
+  Eigen::MatrixXd transforms;        // 12P by H; empty: no bounds yet
+  int computed = 0;                  // the vertices whose distances the last round computed
+};
+
 /// One k-means round with rigid motions: every vertex joins the handle whose transforms explain its trajectory best.
+/// With `bounds` (empty at the first round) the vertices that the bounds settle are skipped: the same labels, as
+/// every skipped vertex's own handle is provably the nearest.
 /// @return the number of vertices that changed cluster
 int relabel_by_motion(const Eigen::MatrixXd& vbar, const Eigen::MatrixXd& poses, const Eigen::MatrixXd& transforms,
-                      std::vector<int>& label);
+                      std::vector<int>& label, MotionBounds* bounds = nullptr);
 
 }  // namespace hyperskin::detail
