@@ -165,7 +165,7 @@ if(HYPERSKIN_BUILD_APP)
     app/convert_command.cpp
     app/report_command.cpp
     app/compress_command.cpp
-    app/huge_pages.cpp
+    app/malloc_tunables.cpp
   )
   target_link_libraries(hyperskin PRIVATE hyperskin_core hyperskin_io CLI11::CLI11)
   target_compile_options(hyperskin PRIVATE ${HYPERSKIN_WARNINGS})

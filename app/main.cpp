@@ -9,7 +9,7 @@
 #include "cli_options.h"
 #include "command_util.h"
 #include "commands.h"
-#include "huge_pages.h"
+#include "malloc_tunables.h"
 
 using namespace hyperskin;
 using namespace hyperskin::app;
@@ -34,7 +34,7 @@ std::string command_line(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  use_huge_pages(argv);  // (starts this program again, once: see huge_pages.h)
+  use_malloc_tunables(argv);  // (starts this program again, once: see malloc_tunables.h)
   CLI::App cli{"hyperskin " HYPERSKIN_VERSION
                ": inverse linear blend skinning (Hyperspectral Inverse Skinning, Liu et al. 2020).\n"
                "Finds H handles, per-vertex weights and one 3x4 transform per handle per pose that reproduce a\n"

@@ -1,5 +1,5 @@
-# (with the CLI's huge-page start: the bench measures what the CLI does, app/huge_pages.h)
-add_executable(hyperskin_bench hyperskin_bench.cpp ${PROJECT_SOURCE_DIR}/app/huge_pages.cpp)
+# (with the CLI's malloc settings: the bench measures what the CLI does, app/malloc_tunables.h)
+add_executable(hyperskin_bench hyperskin_bench.cpp ${PROJECT_SOURCE_DIR}/app/malloc_tunables.cpp)
 target_include_directories(hyperskin_bench PRIVATE ${PROJECT_SOURCE_DIR}/app)
 target_link_libraries(hyperskin_bench PRIVATE hyperskin_core hyperskin_io CLI11::CLI11)
 target_compile_definitions(hyperskin_bench PRIVATE HYPERSKIN_DATA_DIR="${HYPERSKIN_DATA_DIR}")

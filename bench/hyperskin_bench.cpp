@@ -28,7 +28,7 @@
 #include <string>
 #include <vector>
 
-#include "huge_pages.h"
+#include "malloc_tunables.h"
 
 namespace {
 
@@ -97,7 +97,7 @@ void compress_table(const std::string& data, const std::string& only, int repeat
 }  // namespace
 
 int main(int argc, char** argv) {
-  hyperskin::app::use_huge_pages(argv);  // as the CLI does (huge_pages.h)
+  hyperskin::app::use_malloc_tunables(argv);  // as the CLI does (malloc_tunables.h)
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
   int repeat = 1, threads = 0;
   std::string only;

@@ -26,7 +26,7 @@ if(NOT HYPERSKIN_BLENDER)
   set(HYPERSKIN_BLENDER "")
 endif()
 # The CLI's own helpers that its tests call directly.
-target_sources(cli_test PRIVATE ${PROJECT_SOURCE_DIR}/app/huge_pages.cpp)
+target_sources(cli_test PRIVATE ${PROJECT_SOURCE_DIR}/app/malloc_tunables.cpp)
 target_include_directories(cli_test PRIVATE ${PROJECT_SOURCE_DIR}/app)
 
 foreach(t scene_test cli_test)

@@ -22,7 +22,7 @@
 #include <thread>
 
 #include "cli_util.h"
-#include "huge_pages.h"
+#include "malloc_tunables.h"
 
 namespace fs = std::filesystem;
 
@@ -58,17 +58,23 @@ class Cli : public ::testing::Test {
 
 }  // namespace
 
-// The CLI starts itself again with glibc's huge-page tunable (huge_pages.h; every test here runs that restart): the
-// setting is added to the user's other tunables, and a setting of it that is already there is kept as it is.
-TEST(HugePages, TheTunableIsAddedUnlessItIsSetAlready) {
-  using hyperskin::app::tunables_with_huge_pages;
-  EXPECT_EQ(tunables_with_huge_pages(nullptr), "glibc.malloc.hugetlb=1");
-  EXPECT_EQ(tunables_with_huge_pages(""), "glibc.malloc.hugetlb=1");
-  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.arena_max=2"), "glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1");
-  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.hugetlb=0"), std::nullopt);
-  EXPECT_EQ(tunables_with_huge_pages("glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"), std::nullopt);
-  // Names that only contain it are other tunables.
-  EXPECT_EQ(tunables_with_huge_pages("x.glibc.malloc.hugetlb=0"), "x.glibc.malloc.hugetlb=0:glibc.malloc.hugetlb=1");
+// The CLI starts itself again with glibc's malloc tunables (malloc_tunables.h; every test here runs that restart):
+// they are added to the user's other tunables, and where the user sets any of them, nothing is added.
+TEST(MallocTunables, AreAddedUnlessTheUserSetsAnyOfThem) {
+  using hyperskin::app::malloc_tunables;
+  const std::string ours =
+      "glibc.malloc.hugetlb=1:glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=4294967296";
+  EXPECT_EQ(malloc_tunables(nullptr), ours);
+  EXPECT_EQ(malloc_tunables(""), ours);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.arena_max=2"), "glibc.malloc.arena_max=2:" + ours);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.hugetlb=0"), std::nullopt);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.arena_max=2:glibc.malloc.hugetlb=1"), std::nullopt);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.trim_threshold=0"), std::nullopt);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.mmap_max=0:glibc.malloc.arena_max=2"), std::nullopt);
+  EXPECT_EQ(malloc_tunables(ours.c_str()), std::nullopt);  // the restarted process
+  // Names that only contain one of them, or start with one, are other tunables.
+  EXPECT_EQ(malloc_tunables("x.glibc.malloc.hugetlb=0"), "x.glibc.malloc.hugetlb=0:" + ours);
+  EXPECT_EQ(malloc_tunables("glibc.malloc.hugetlbx=0"), "glibc.malloc.hugetlbx=0:" + ours);
 }
 
 TEST_F(Cli, FitWritesTheRigAndEvalMeasuresIt) {

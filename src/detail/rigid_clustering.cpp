@@ -32,10 +32,12 @@ std::vector<int> trajectory_clusters(const Eigen::MatrixXd& vbar, const Eigen::M
   std::vector<double> nearest(n, std::numeric_limits<double>::infinity());
   int seed = 0;
   for (int j = 0; j < H; ++j) {
-    for (int i = 0; i < n; ++i) {
-      const double dist = distance(i, seed);
-      if (dist < nearest[i]) nearest[i] = dist, label[i] = j;
-    }
+    parallel_blocks(n, kVertexBlock, [&](int b, int e) {
+      for (int i = b; i < e; ++i) {
+        const double dist = distance(i, seed);
+        if (dist < nearest[i]) nearest[i] = dist, label[i] = j;
+      }
+    });
     seed = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
   }
   // Lloyd iterations on the trajectories: centroids, then every vertex to the nearest centroid (10 were measured to
