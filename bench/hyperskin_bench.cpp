@@ -30,6 +30,10 @@
 
 #include "malloc_tunables.h"
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 namespace {
 
 struct Workload {
@@ -43,6 +47,13 @@ double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+/// Returns the heap's free memory to the kernel (glibc's malloc keeps it: see malloc_tunables.h).
+void release_free_memory() {
+#if defined(__GLIBC__)
+  malloc_trim(0);
+#endif
 }
 
 double peak_rss_mib() {
@@ -162,6 +173,10 @@ int main(int argc, char** argv) {
     hyperskin::FitResult last;
     int n = 0, P = 0;
     for (int r = 0; r < repeat; ++r) {
+      // Each run as in a fresh CLI process: the last run's result freed first, and the memory that malloc keeps
+      // (malloc_tunables.h) handed back, so that a run's peak does not include the ones before it.
+      last = hyperskin::FitResult();
+      release_free_memory();
       const auto t0 = std::chrono::steady_clock::now();
       const hyperskin::Animation a = w.load();
       const double t_read = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
