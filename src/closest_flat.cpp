@@ -385,8 +385,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   }
 
   // The main iteration, until the objective stalls over a window of iterations (none above the innermost coarse
-  // level with coarse_only). The flat kept is the one with the
-  // lowest plain error seen (the weighted objective can fall while the plain error rises).
+  // level with coarse_only). The flat kept is the one with the lowest plain error seen (the weighted objective can
+  // fall while the plain error rises).
   State current = std::move(start.state);
   Eigen::MatrixXd best_flat = current.flat;  // (only the flat: its coordinates are 8·H·N bytes)
   double best_error = current.error;

@@ -65,8 +65,9 @@ struct ClosestFlatOptions {
   /// Stop at the innermost coarse level (subsample_vertices): iterate there only, then project every vertex onto that
   /// flat, with no iterations on the levels above it. fit() sets it for a rigid refinement, which takes from the flat
   /// only a start: measured on horse-gallop H=30, cat-poses H=25 and a 10008-vertex, 175-pose animation H=40 with
-  /// `--rigid -K 4` (median of 3), the same rigs in 0.13, 0.10 and 0.53 s less (with simplex's coarse_only). No
-  /// effect without a coarse level.
+  /// `--rigid -K 4` (median of 3, with SimplexOptions::coarse_only), the same rigs with Step 2 0.14, 0.13 and 0.54 s
+  /// shorter. No effect without a coarse level. (Not for dense fits: their error falls with the iterations on all
+  /// vertices, horse-gallop H=30 0.098 → 0.0933.)
   bool coarse_only = false;
 };
 

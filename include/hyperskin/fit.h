@@ -72,7 +72,8 @@ const OptionInfo* find_option(std::string_view name);
 void validate(const FitOptions& options);
 
 /// The options that fit() runs with: the given ones and what they imply (refine.rigid turns on
-/// closest_flat.rigid_starts, closest_flat.coarse_only and simplex.coarse_only). The fit report records these, so that running them again reproduces the fit.
+/// closest_flat.rigid_starts, closest_flat.coarse_only and simplex.coarse_only). The fit report records these, so that
+/// running them again reproduces the fit.
 FitOptions effective_options(const FitOptions& options);
 
 /// The names of the presets, for fit_preset: "default" (FitOptions{}) and "paper".

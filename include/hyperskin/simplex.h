@@ -39,8 +39,9 @@ struct SimplexOptions {
   int subsample_points = 2000;
   /// Stop at the innermost coarse level (subsample_points): its simplex, grown to enclose every point, with no sweeps
   /// or joint steps on the levels above it (any enclosing simplex reproduces the flat; it is only less sparse). fit()
-  /// sets it for a rigid refinement, which takes from Step 3 only a start (see ClosestFlatOptions::coarse_only). No
-  /// effect without a coarse level.
+  /// sets it for a rigid refinement, which takes from Step 3 only a start (see ClosestFlatOptions::coarse_only): Step 3
+  /// 0.11, 0.05 and 0.21 s shorter there. No effect without a coarse level. (Not for dense fits: on horse-gallop H=30
+  /// the same error, but the mean largest weight 0.314 instead of 0.355.)
   bool coarse_only = false;
 };
 
