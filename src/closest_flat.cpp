@@ -171,20 +171,28 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   // Step 1's transforms: of every vertex, of this level's coarse vertices (coarse_only), or of the innermost level's
   // (innermost_only: handed down the levels as they are).
   const Eigen::Index m = vertex_transforms.cols();
+  // None given (no columns and no residuals): only the starts from the trajectories can run.
+  const bool unavailable = m == 0 && vertex_errors.size() == 0;
   const bool coarse_only = !picked.empty() && m == static_cast<Eigen::Index>(picked.size());
   const bool innermost_only =
       !picked.empty() && !coarse_only && m != n &&
       m == static_cast<Eigen::Index>(innermost_coarse_vertices(n, P, options.subsample_vertices, handles).size());
-  if (vertex_transforms.rows() != 12 * P || (m != n && !coarse_only && !innermost_only) || vertex_errors.size() != m)
+  if (!unavailable && (vertex_transforms.rows() != 12 * P || (m != n && !coarse_only && !innermost_only) ||
+                       vertex_errors.size() != m))
     throw Error(ErrorCode::InvalidArgument, "fit_closest_flat: the vertex transforms do not match the animation");
+  ClosestFlatResult result;
+  if (unavailable && !(options.start_fraction == 0 && options.rigid_starts)) {  // PCA would run first: ask now
+    result.needs_vertex_transforms = true;
+    return result;
+  }
 
   const auto started = std::chrono::steady_clock::now();
   auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(); };
   const double diag = bounding_box_diagonal(animation.rest);
   auto e_rms = [&](double squared) { return e_rms_from_squared_error(squared, n, P, diag); };
 
-  ClosestFlatResult result;
   bool stop = false;
+  bool needs_transforms = false;  // a start needed Step 1's transforms, which were not given
   auto report = [&](const std::string& message, int iteration, double squared) {
     if (progress && !progress(Progress{"closest_flat", message, iteration, e_rms(squared), seconds()})) stop = true;
   };
@@ -236,7 +244,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     sub.poses.resize(animation.poses.rows(), count);
     // The subset's Step-1 transforms: when Step 1 computed only those (coarse_only) or only the innermost level's,
     // they are used as they are (a copy was 192 MB of the peak at 200 000 vertices, 100 poses, a 20 000-vertex level).
-    const bool as_given = coarse_only || innermost_only;
+    const bool as_given = coarse_only || innermost_only || unavailable;
     Eigen::MatrixXd gathered;
     Eigen::VectorXd sub_errors = as_given ? vertex_errors : Eigen::VectorXd(count);
     if (!as_given) gathered.resize(vertex_transforms.rows(), count);
@@ -258,6 +266,10 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         closest_flat(sub, sub_transforms, nullptr, sub_errors, handles, options, coarse_progress, &rows);
     Start start{{}, coarse.start_fraction, coarse.iterations, coarse.start, coarse.bones_flat};
     Eigen::MatrixXd flat = coarse.flat;
+    if (coarse.needs_vertex_transforms || (unavailable && !flat.allFinite())) {
+      needs_transforms = true;
+      return Start();
+    }
     if (!flat.allFinite()) {  // a safety net: start from the PCA of the coarse vertices' transforms instead
       const int known = static_cast<int>(sub_errors.size());
       std::vector<int> order(known);
@@ -291,6 +303,10 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind, {}};
     };
     auto pca_starts = [&] {
+      if (unavailable) {
+        needs_transforms = true;
+        return;
+      }
       for (double fraction : fractions) {
         if (stop && best.state.flat.size() > 0) break;
         const int count = std::clamp(static_cast<int>(std::ceil(fraction * n)), std::min(n, handles), n);
@@ -319,6 +335,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         for (int p = 0; p < P; ++p)
           for (int j = 0; j < handles; ++j) set_transform_at(motions, p, j, Eigen::Matrix3d::Identity());
       detail::rigid_kmeans(vbar, animation.poses, kClusterRounds, nullptr, label, motions);
+      if (!reduction && picked.empty()) result.rigid_clusters = {label, motions, kClusterRounds};  // on all N
       try_start(solver.evaluate(solver.to_rows(motions), weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
@@ -370,6 +387,10 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   };
   Start start = picked.empty() ? pca_start() : coarse_start();
   if (release) *release = Eigen::MatrixXd();  // (not read past the start)
+  if (needs_transforms && start.state.flat.size() == 0) {
+    result.needs_vertex_transforms = true;
+    return result;
+  }
   result.start_fraction = start.fraction;
   result.start = std::move(start.kind);
   result.coarse_iterations = start.coarse_iterations;

@@ -48,6 +48,37 @@ constexpr double kNearlyExactERms = 1e-2;
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
 
+/// Steps 1 and 2 for `handles` handles. Step 2's starts made of rigid motions (ClosestFlatOptions::rigid_starts, in
+/// the automatic choice) come from the trajectories, not from Step 1's transforms: there Step 2 is tried without them
+/// first, and Step 1 runs only where none of those starts applies (ClosestFlatResult::needs_vertex_transforms; one
+/// handle, for one). Measured on pcow H=18 `--rigid -K 4`: Step 1 took 0.04–0.10 s and 57 MB there.
+/// @param[in]  unit            the animation in the fit's normalised coordinates
+/// @param[in]  step1_progress  receives Step 1's event (also where it is not needed); progress, Step 2's
+/// @param[out] step1_seconds   Step 1's time (0 where it did not run)
+ClosestFlatResult steps_one_and_two(const Animation& unit, const FitOptions& options, int handles,
+                                    const ProgressCallback& step1_progress, const ProgressCallback& progress,
+                                    double& step1_seconds) {
+  step1_seconds = 0;
+  const ClosestFlatOptions& flat = options.closest_flat;
+  if (flat.rigid_starts && flat.start_fraction == 0) {
+    if (step1_progress)
+      step1_progress(Progress{"vertex_transforms", "not needed: Step 2 starts from rigid motions of the trajectories",
+                              -1, -1.0, 0.0, true});
+    ClosestFlatResult step2 = fit_closest_flat(unit, Eigen::MatrixXd(), Eigen::VectorXd(), handles, flat, progress);
+    if (!step2.needs_vertex_transforms) return step2;
+  }
+  const auto t = std::chrono::steady_clock::now();
+  const int n = unit.num_vertices(), P = unit.num_poses();
+  // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the innermost coarse level's vertices only.
+  const std::vector<int> coarse = innermost_coarse_vertices(n, P, flat.subsample_vertices, handles);
+  // (Step 1's 12P transforms per vertex are freed as soon as Step 2 has chosen its start.)
+  VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
+  step1_seconds = seconds_since(t);
+  if (step1_progress)
+    step1_progress(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, step1_seconds, true});
+  return fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles, flat, progress);
+}
+
 /// A fit of H handles that came near an exact rig but missed it, retried with fewer handles: the fewest B < H whose
 /// Step-2 flat is within kNearlyExactERms (Steps 1 and 2 only, for 1, 2, 4, … handles up to H − 1, then bisection);
 /// where B's flat is exact (kExactERms), full fits of B and, where that is not exact, B + 1 handles with the same
@@ -77,10 +108,8 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
   auto flat_fits = [&](int handles) {
     flat_e_rms[handles] = std::numeric_limits<double>::infinity();
     try {
-      const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, handles);
-      VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
-      const ClosestFlatResult step2 = fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles,
-                                                       options.closest_flat, labelled(handles));
+      double step1_seconds = 0;
+      const ClosestFlatResult step2 = steps_one_and_two(unit, options, handles, {}, labelled(handles), step1_seconds);
       flat_e_rms[handles] = e_rms_from_squared_error(step2.squared_error, n, P, 1.0);
     } catch (const Error&) {  // (counts as a flat that does not fit; the fit of H handles stands)
     }
@@ -170,19 +199,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   unit.poses = (animation.poses - centre.replicate(P, n)) / scale;
 
   auto t = std::chrono::steady_clock::now();
-  // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the innermost coarse level's vertices only.
-  const std::vector<int> coarse = innermost_coarse_vertices(n, P, options.closest_flat.subsample_vertices, H);
-  // (Step 1's 12P transforms per vertex are freed as soon as Step 2 has chosen its start.)
-  VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
-  result.seconds_vertex_transforms = seconds_since(t);
-  relay(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, result.seconds_vertex_transforms,
-                 true});
-
-  t = std::chrono::steady_clock::now();
-  ClosestFlatResult step2 =
-      fit_closest_flat(unit, std::move(step1.transforms), step1.errors, H, options.closest_flat, relay);
-  step1 = {};
-  result.seconds_closest_flat = seconds_since(t);
+  ClosestFlatResult step2 = steps_one_and_two(unit, options, H, relay, relay, result.seconds_vertex_transforms);
+  result.seconds_closest_flat = seconds_since(t) - result.seconds_vertex_transforms;
   result.flat_iterations = step2.iterations;
   result.flat_coarse_iterations = step2.coarse_iterations;
   result.start_fraction = step2.start_fraction;
@@ -233,7 +251,7 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   double rig_e_rms = result.unrefined_metrics.e_rms;  // of result.rig
   if (refine.max_iterations > 0 && !stop) {
     t = std::chrono::steady_clock::now();
-    RefineResult refined = refine_rig(unit, result.rig, refine, relay);
+    RefineResult refined = refine_rig(unit, result.rig, refine, relay, &step2.rigid_clusters);
     result.seconds_refine = seconds_since(t);
     result.refine_iterations = refined.iterations;
     for (double h : refined.history) result.refine_history.push_back(e_rms(h));

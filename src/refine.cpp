@@ -104,7 +104,7 @@ Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::Matri
 }
 
 RefineResult refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options,
-                        const ProgressCallback& progress) {
+                        const ProgressCallback& progress, const RigidClusters* clusters) {
   const int n = animation.num_vertices(), P = animation.num_poses(), H = start.num_handles();
   if (start.weights.rows() != n || start.transforms.rows() != 12 * P || start.transforms.cols() != H ||
       (start.rest.size() > 0 && (start.rest.rows() != n || start.rest.cols() != 3)))
@@ -146,7 +146,10 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     polar->rigid_transforms();
     polar->weights();
     auto spread = std::make_unique<Refiner>(*refiner);
-    spread->rigid_start(options.cluster_rounds, false);
+    const bool reuse = clusters && clusters->rounds == options.cluster_rounds &&
+                       static_cast<int>(clusters->labels.size()) == n && clusters->motions.rows() == 12 * P &&
+                       clusters->motions.cols() == H;
+    spread->rigid_start(options.cluster_rounds, false, reuse ? clusters : nullptr);
     spread->weights();
     refiner->rigid_start(options.cluster_rounds, true);
     refiner->weights();

@@ -267,6 +267,45 @@ TEST(ClosestFlat, RigidStartsSkipThePcaStartsWhereTheOthersApply) {
   EXPECT_EQ(single.start, "pca");
 }
 
+// The rigid starts come from the trajectories, so Step 2 can run without Step 1's transforms: the same flat, on a
+// coarse level too; where no rigid start applies (one handle), or PCA would run first, it asks for them instead.
+TEST(ClosestFlat, RigidStartsNeedNoVertexTransformsAndAskForThemWhereNoneApplies) {
+  ClosestFlatOptions o;
+  o.rigid_starts = true;
+  const Eigen::MatrixXd none;
+  const Eigen::VectorXd no_errors;
+  for (int rings : {12, 200}) {  // 288 vertices, and 4800 with a coarse level
+    const SyntheticAnimation s = eight_bone_tube(rings, 1e-4);
+    const Animation& a = s.animation;
+    const std::vector<int> coarse = innermost_coarse_vertices(a.num_vertices(), a.num_poses(), 2000, 8);
+    EXPECT_EQ(coarse.empty(), rings == 12);
+    const VertexTransformsResult t = estimate_vertex_transforms(a, {}, coarse);
+    const ClosestFlatResult given = fit_closest_flat(a, t.transforms, t.errors, 8, o);
+    const ClosestFlatResult without = fit_closest_flat(a, none, no_errors, 8, o);
+    EXPECT_FALSE(given.needs_vertex_transforms);
+    EXPECT_FALSE(without.needs_vertex_transforms);
+    EXPECT_EQ(without.start, given.start);
+    EXPECT_EQ(without.flat, given.flat) << rings << " rings";
+    EXPECT_EQ(without.squared_error, given.squared_error);
+    EXPECT_EQ(without.coarse_iterations, given.coarse_iterations);
+    // The start from rigid clusters' k-means, kept for the refinement where it ran on all vertices.
+    EXPECT_EQ(without.rigid_clusters.labels.size(), rings == 12 ? static_cast<size_t>(a.num_vertices()) : 0u);
+    EXPECT_EQ(without.rigid_clusters.motions.cols(), rings == 12 ? 8 : 0);
+  }
+  const SyntheticAnimation s = eight_bone_tube(12, 1e-4);
+  const ClosestFlatResult single = fit_closest_flat(s.animation, none, no_errors, 1, o);
+  EXPECT_TRUE(single.needs_vertex_transforms);
+  EXPECT_EQ(single.flat.size(), 0);
+  o.rigid_starts = false;
+  EXPECT_TRUE(fit_closest_flat(s.animation, none, no_errors, 8, o).needs_vertex_transforms);
+  o.rigid_starts = true;
+  o.start_fraction = 0.5;
+  EXPECT_TRUE(fit_closest_flat(s.animation, none, no_errors, 8, o).needs_vertex_transforms);
+  // Transforms of the wrong size are still an error.
+  const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
+  EXPECT_THROW(fit_closest_flat(s.animation, t.transforms.leftCols(5), t.errors.head(5), 8, o), Error);
+}
+
 // With coarse_only (a rigid refinement's Step 2) the iterations run on the coarse level alone and every vertex is
 // projected onto its flat; an exact rig's flat is still exact, and without a coarse level nothing changes.
 TEST(ClosestFlat, CoarseOnlyIteratesOnTheCoarseLevelAlone) {

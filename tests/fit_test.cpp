@@ -35,6 +35,16 @@ double permuted_max_difference(const Eigen::MatrixXd& a, const Eigen::MatrixXd& 
   return best;
 }
 
+/// A tube of 4 rigid bones in 8 poses.
+SyntheticAnimation rigid_four_bone_tube() {
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 8;
+  so.affine = 0.0;
+  so.seed = 7;
+  return make_synthetic_animation(so);
+}
+
 }  // namespace
 
 TEST(Fit, ExactSyntheticAffineTubeIsReconstructed) {
@@ -54,17 +64,39 @@ TEST(Fit, ExactSyntheticAffineTubeIsReconstructed) {
 }
 
 TEST(Fit, ExactSyntheticRigidTubeIsReconstructed) {
-  SyntheticOptions so;
-  so.handles = 4;
-  so.poses = 8;
-  so.affine = 0.0;
-  so.seed = 7;
-  const SyntheticAnimation s = make_synthetic_animation(so);
+  const SyntheticAnimation s = rigid_four_bone_tube();
   FitOptions fo;
   fo.handles = 4;
   const FitResult r = fit(s.animation, fo);
   EXPECT_LT(r.metrics.e_rms, 1e-3);
   expect_valid_weights(r.rig.weights);
+}
+
+// A rigid fit's Step 2 starts from rigid motions of the trajectories: Step 1 does not run (and says so), unless no
+// such start applies (one handle), where it runs after all.
+TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
+  const SyntheticAnimation s = rigid_four_bone_tube();
+  auto run = [&](int handles, std::vector<std::string>& step1) {
+    FitOptions fo;
+    fo.handles = handles;
+    fo.refine.rigid = true;
+    return fit(s.animation, fo, [&](const Progress& p) {
+      if (p.stage == "vertex_transforms") step1.push_back(p.message);
+      return true;
+    });
+  };
+  std::vector<std::string> four, one;
+  const FitResult r = run(4, four);
+  EXPECT_EQ(r.seconds_vertex_transforms, 0.0);
+  ASSERT_EQ(four.size(), 1u);
+  EXPECT_NE(four[0].find("not needed"), std::string::npos);
+  EXPECT_LT(r.metrics.e_rms, 1e-3);
+  const FitResult single = run(1, one);
+  EXPECT_GT(single.seconds_vertex_transforms, 0.0);
+  ASSERT_EQ(one.size(), 2u);
+  EXPECT_EQ(one[1], "per-vertex transforms estimated");
+  expect_valid_weights(single.rig.weights);
+  EXPECT_EQ(single.start, "pca");
 }
 
 TEST(Fit, ResultDoesNotDependOnUnits) {

@@ -351,6 +351,35 @@ TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
   EXPECT_LE(max_nonzeros(r.rig.weights), 2);
 }
 
+// The start from spread clusters is the k-means that Step 2's start from rigid clusters ran: handed over, the
+// refinement takes it and ends exactly where it would have; bad clusters handed over show that it does take them.
+TEST(Refine, TheSpreadStartTakesOverStepTwosKMeans) {
+  const SyntheticAnimation s = tube(4, 0.1, 1e-3, 1);  // (where the start from spread clusters wins)
+  const Animation& a = s.animation;
+  ClosestFlatOptions flat;
+  flat.rigid_starts = true;
+  const ClosestFlatResult step2 = fit_closest_flat(a, Eigen::MatrixXd(), Eigen::VectorXd(), 4, flat);
+  const RigidClusters& clusters = step2.rigid_clusters;
+  ASSERT_EQ(clusters.labels.size(), static_cast<size_t>(a.num_vertices()));
+  const Rig start = unrefined_rig(a, 4);
+  RefineOptions o;
+  o.rigid = true;
+  o.max_influences = 2;
+  ASSERT_EQ(clusters.rounds, o.cluster_rounds);
+  const RefineResult plain = refine_rig(a, start, o);
+  const RefineResult taken = refine_rig(a, start, o, {}, &clusters);
+  EXPECT_EQ(taken.rig.weights, plain.rig.weights);
+  EXPECT_EQ(taken.rig.transforms, plain.rig.transforms);
+  EXPECT_EQ(taken.history, plain.history);
+  RigidClusters bad = clusters;
+  std::fill(bad.labels.begin(), bad.labels.end(), 0);
+  bad.motions = start.transforms;
+  const RefineResult from_bad = refine_rig(a, start, o, {}, &bad);
+  EXPECT_NE(from_bad.history, plain.history);
+  bad.rounds = o.cluster_rounds + 1;  // not the k-means this refinement would run: ignored
+  EXPECT_EQ(refine_rig(a, start, o, {}, &bad).history, plain.history);
+}
+
 TEST(Refine, TheSpansRigidPointsAreFoundFromCornersThatBlendTheBones) {
   // The corners are affine blends of rigid bones (as Step 3's are where no vertex moves with one bone alone): each
   // corner's search must end at the bone it is nearest to, to rounding (50 rounds of alternating projections left

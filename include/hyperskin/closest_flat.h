@@ -130,6 +130,10 @@ struct ClosestFlatResult {
   double left_out_e_rms = 0;
   std::vector<double> history;  ///< unweighted squared error after each iteration
   bool stopped_early = false;   ///< the progress callback asked to stop
+  /// Called without Step 1's transforms, a start needed them: no flat; call again with them (fit_closest_flat).
+  bool needs_vertex_transforms = false;
+  /// The k-means of the start from rigid clusters where it ran on all N vertices (no coarse level), else empty.
+  RigidClusters rigid_clusters;
 };
 
 /// The vertices of the first coarse level (see ClosestFlatOptions::subsample_vertices): max(count', N/10) indices
@@ -147,7 +151,10 @@ std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int 
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
-///                                names, in that order (then Step 1 need not run on the others)
+///                                names, in that order (then Step 1 need not run on the others); or none (12P
+///                                or 0 by 0, no residuals) with rigid_starts and start_fraction 0, whose starts come
+///                                from the trajectories: where none of them applies (one handle, say) the result
+///                                has needs_vertex_transforms set and no flat, and Step 1 must run after all
 /// @param[in] handles             H ≥ 1
 /// @param[in] progress            optional; receives one event per iteration (error = E_RMS)
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,

@@ -103,9 +103,12 @@ struct RefineResult {
 /// @param[in] animation  N vertices, F faces (for smoothness), P poses
 /// @param[in] start      N by H weights (≥ 0, rows summing to 1), 12P by H transforms; start.rest may be set
 /// @param[in] progress   optional; receives one event per pass (error = E_RMS of the reconstruction)
+/// @param[in] clusters   optional, with rigid: the k-means that the start from spread clusters would run (the same
+///                       seeds, options.cluster_rounds rounds; fit() hands over Step 2's), taken over instead. Ignored
+///                       where its rounds or sizes differ.
 /// @throws Error::about_options for options that validate() refuses; Error(InvalidArgument) for sizes that disagree.
 RefineResult refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options = {},
-                        const ProgressCallback& progress = {});
+                        const ProgressCallback& progress = {}, const RigidClusters* clusters = nullptr);
 
 /// The weights given the transforms alone (step 2 of a pass, without smoothness): per vertex the weights with at most
 /// max_influences non-zeros (0 = any) minimising the skinning error, starting from (and never worse than) `weights`.

@@ -162,4 +162,13 @@ struct Rig {
   void set_transform(int p, int j, const Eigen::Matrix<double, 3, 4>& t) { set_transform_at(transforms, p, j, t); }
 };
 
+/// The outcome of a k-means with rigid motions on an animation's trajectories, seeded by clusters of the trajectories
+/// (Step 2's start from rigid clusters, ClosestFlatResult::rigid_clusters): a rigid refinement's start from spread
+/// clusters is the same k-means, and refine_rig takes it over instead of running it again.
+struct RigidClusters {
+  std::vector<int> labels;  ///< N: every vertex's cluster, in [0, H)
+  Eigen::MatrixXd motions;  ///< 12P by H: every cluster's rigid motion (the transforms of its handle)
+  int rounds = 0;           ///< the rounds of k-means it was given (RefineOptions::cluster_rounds)
+};
+
 }  // namespace hyperskin

@@ -199,21 +199,26 @@ void Refiner::rotations_in_span(int iterations) {
   transforms_ = std::move(result);
 }
 
-void Refiner::rigid_start(int rounds, bool from_weights) {
+void Refiner::rigid_start(int rounds, bool from_weights, const RigidClusters* given) {
   known_error_ = -1;
   std::vector<int> label(n_);
-  if (from_weights) {
-    for (int i = 0; i < n_; ++i) {
-      Eigen::Index j;
-      coords_.col(i).maxCoeff(&j);
-      label[i] = static_cast<int>(j);
-    }
+  if (given && !from_weights) {  // that k-means' outcome (a handle no cluster fitted has its caller's transforms)
+    label = given->labels;
+    transforms_ = given->motions;
   } else {
-    label = trajectory_clusters(vbar_, poses_, H_);
+    if (from_weights) {
+      for (int i = 0; i < n_; ++i) {
+        Eigen::Index j;
+        coords_.col(i).maxCoeff(&j);
+        label[i] = static_cast<int>(j);
+      }
+    } else {
+      label = trajectory_clusters(vbar_, poses_, H_);
+    }
+    // The clusters' rigid motions, then rounds of k-means with rigid motions: every vertex joins the handle whose
+    // motion explains its trajectory best, and every handle's motion is re-fitted to its vertices.
+    rigid_kmeans(vbar_, poses_, rounds, from_weights ? &coords_ : nullptr, label, transforms_);
   }
-  // The clusters' rigid motions, then rounds of k-means with rigid motions: every vertex joins the handle whose
-  // motion explains its trajectory best, and every handle's motion is re-fitted to its vertices.
-  rigid_kmeans(vbar_, poses_, rounds, from_weights ? &coords_ : nullptr, label, transforms_);
   // A handle that no cluster fitted still has Step 3's affine transform (or none): make it a rotation too, so that
   // the rig is rigid whatever weights it gets later.
   project_to_rotations();

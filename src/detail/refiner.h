@@ -77,7 +77,8 @@ class Refiner {
   /// from_weights: the clusters are every vertex's largest weight (Step 3's corners are extrapolated points of the
   /// flat, far from any rigid motion, but the vertices that a handle dominates move nearly rigidly with it);
   /// otherwise clusters of the trajectories.
-  void rigid_start(int rounds, bool from_weights);
+  /// `given` (not from_weights): that k-means' outcome instead of running it (refine_rig's `clusters`).
+  void rigid_start(int rounds, bool from_weights, const RigidClusters* given = nullptr);
 
   /// Moves this state (an earlier state of the same problem) past `after`: x ← x + step·(x_after − x), then back onto
   /// the constraints: rotations (rigid), and every vertex's weights ≥ 0 on its support in `after`, rescaled to sum
