@@ -50,8 +50,9 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
 
 /// Steps 1 and 2 for `handles` handles. Step 2's starts made of rigid motions (ClosestFlatOptions::rigid_starts, in
 /// the automatic choice) come from the trajectories, not from Step 1's transforms: there Step 2 is tried without them
-/// first, and Step 1 runs only where none of those starts applies (ClosestFlatResult::needs_vertex_transforms; one
-/// handle, for one). Measured on pcow H=18 `--rigid -K 4`: Step 1 took 0.04–0.10 s and 57 MB there.
+/// first, and Step 1 runs only where none of those starts applies (one handle, known beforehand; else
+/// ClosestFlatResult::needs_vertex_transforms). Measured on pcow H=18 `--rigid -K 4`: Step 1 took 0.04–0.10 s and
+/// 57 MB there.
 /// @param[in]  unit            the animation in the fit's normalised coordinates
 /// @param[in]  step1_progress  receives Step 1's event (also where it is not needed); progress, Step 2's
 /// @param[out] step1_seconds   Step 1's time (0 where it did not run)
@@ -60,7 +61,7 @@ ClosestFlatResult steps_one_and_two(const Animation& unit, const FitOptions& opt
                                     double& step1_seconds) {
   step1_seconds = 0;
   const ClosestFlatOptions& flat = options.closest_flat;
-  if (flat.rigid_starts && flat.start_fraction == 0) {
+  if (flat.rigid_starts && flat.start_fraction == 0 && handles > 1) {
     if (step1_progress)
       step1_progress(Progress{"vertex_transforms", "not needed: Step 2 starts from rigid motions of the trajectories",
                               -1, -1.0, 0.0, true});

@@ -73,7 +73,7 @@ TEST(Fit, ExactSyntheticRigidTubeIsReconstructed) {
 }
 
 // A rigid fit's Step 2 starts from rigid motions of the trajectories: Step 1 does not run (and says so), unless no
-// such start applies (one handle), where it runs after all.
+// such start applies (one handle), where it runs as before.
 TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
   const SyntheticAnimation s = rigid_four_bone_tube();
   auto run = [&](int handles, std::vector<std::string>& step1) {
@@ -93,8 +93,8 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
   EXPECT_LT(r.metrics.e_rms, 1e-3);
   const FitResult single = run(1, one);
   EXPECT_GT(single.seconds_vertex_transforms, 0.0);
-  ASSERT_EQ(one.size(), 2u);
-  EXPECT_EQ(one[1], "per-vertex transforms estimated");
+  ASSERT_EQ(one.size(), 1u);  // (one handle: no rigid start applies, known beforehand)
+  EXPECT_EQ(one[0], "per-vertex transforms estimated");
   expect_valid_weights(single.rig.weights);
   EXPECT_EQ(single.start, "pca");
 }
