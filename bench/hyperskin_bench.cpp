@@ -2,7 +2,11 @@
 // ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
 //
 //   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--huge] [--scaling]
-//                               [--compress]
+//                               [--compress] [--exact-rigs 300 [--seed 3]]
+//
+// --exact-rigs N fits N random animations that are exactly linear blend skinning (random_exact_rig) with their true
+// bone count, dense, rigid and (where every vertex has at most 4 influences) rigid with K = 4, and counts the fits
+// above E_RMS 1e-3 (issue 17: exact rigs must come back exact); it runs only that.
 //
 // --compress adds a table of `hyperskin compress` (io/compress.h) on the shared animations at budgets of the
 // paper's Table 3, and of decoding the file (parse_hsk and skinning the poses); `--only compress` runs only those.
@@ -25,6 +29,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <map>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -105,12 +111,180 @@ void compress_table(const std::string& data, const std::string& only, int repeat
   }
 }
 
+/// One random animation that is exactly linear blend skinning, and how it was made.
+struct ExactRig {
+  hyperskin::Animation animation;
+  hyperskin::Rig truth;
+  bool rigid = true;  // every bone's transforms are rotations and translations
+  std::string kind;
+};
+
+/// A random exact rig of one of four kinds: a tube of 2–8 bones; the same tube with its rest shape warped (and
+/// skinned again with the same rig); 2–4 tubes of 1–3 bones each side by side (one mesh of several pieces); or the
+/// 6-bone character of make_synthetic_character. 4 to 40 poses, bone rotations up to 0.05–1.5 radians, dense or cut-off
+/// weights, a third of the tubes with affine (not rigid) bones; a quarter of them with one bone that moves in 2 poses
+/// only (the identity elsewhere); and units from 0.01 to 100.
+ExactRig random_exact_rig(std::mt19937& rng) {
+  auto pick = [&](std::vector<double> values) { return values[rng() % values.size()]; };
+  const int kind = static_cast<int>(rng() % 4);
+  const int P = static_cast<int>(pick({4, 6, 10, 20, 40}));
+  const double angle = pick({0.05, 0.3, 0.6, 1.5}), cutoff = pick({0.0, 0.05, 0.1, 0.2});
+  bool affine = rng() % 3 == 0;
+  const double scale = pick({1.0, 1.0, 0.01, 100.0});
+  ExactRig out;
+  char text[160];
+  if (kind == 2) {
+    hyperskin::SyntheticCharacterOptions co;
+    co.poses = P;
+    co.max_angle = angle;
+    co.seed = rng();
+    const hyperskin::SyntheticAnimation s = hyperskin::make_synthetic_character(co);
+    out.animation = s.animation;
+    out.truth = s.truth;
+    affine = false;
+    std::snprintf(text, sizeof text, "character, P=%d, angle %.2f", P, angle);
+  } else if (kind == 1) {
+    // The pieces 3 apart along y, each skinned by its own bones (their transforms act on the shifted rest shape).
+    const int pieces = 2 + static_cast<int>(rng() % 3);
+    std::vector<hyperskin::SyntheticAnimation> parts;
+    int n = 0, faces = 0, H = 0;
+    for (int k = 0; k < pieces; ++k) {
+      hyperskin::SyntheticOptions so;
+      so.handles = 1 + static_cast<int>(rng() % 3);
+      so.poses = P;
+      so.rings = 8 + static_cast<int>(rng() % 20);
+      so.segments = 12;
+      so.affine = affine ? 0.1 : 0.0;
+      so.max_angle = angle;
+      so.weight_cutoff = cutoff;
+      so.seed = rng();
+      parts.push_back(hyperskin::make_synthetic_animation(so));
+      n += parts.back().animation.num_vertices();
+      faces += static_cast<int>(parts.back().animation.faces.rows());
+      H += so.handles;
+    }
+    hyperskin::Animation& a = out.animation;
+    a.rest.resize(n, 3);
+    a.faces.resize(faces, 3);
+    out.truth.weights = Eigen::MatrixXd::Zero(n, H);
+    out.truth.transforms.resize(12 * P, H);
+    int at = 0, face_at = 0, handle_at = 0;
+    for (size_t k = 0; k < parts.size(); ++k) {
+      const hyperskin::Animation& part = parts[k].animation;
+      const int m = part.num_vertices(), h = parts[k].truth.num_handles();
+      a.rest.middleRows(at, m) = part.rest;
+      a.rest.middleRows(at, m).col(1).array() += 3.0 * static_cast<double>(k);
+      a.faces.middleRows(face_at, part.faces.rows()) = part.faces.array() + at;
+      out.truth.weights.block(at, handle_at, m, h) = parts[k].truth.weights;
+      out.truth.transforms.middleCols(handle_at, h) = parts[k].truth.transforms;
+      at += m, face_at += static_cast<int>(part.faces.rows()), handle_at += h;
+    }
+    a.poses = hyperskin::skin(a.rest, out.truth);
+    std::snprintf(text, sizeof text, "%d pieces, H=%d, P=%d, angle %.2f, cutoff %.2f%s", pieces, H, P, angle, cutoff,
+                  affine ? ", affine" : "");
+  } else {
+    hyperskin::SyntheticOptions so;
+    so.handles = 2 + static_cast<int>(rng() % 7);
+    so.poses = P;
+    so.rings = 16 + static_cast<int>(rng() % 40);
+    so.segments = 8 + static_cast<int>(rng() % 16);
+    so.affine = affine ? 0.1 : 0.0;
+    so.max_angle = angle;
+    so.weight_cutoff = cutoff;
+    so.seed = rng();
+    const hyperskin::SyntheticAnimation s = hyperskin::make_synthetic_animation(so);
+    out.animation = s.animation;
+    out.truth = s.truth;
+    if (kind == 3) {  // another rest shape: the tube bent along a sine and its radius varied, skinned again
+      const double a = std::uniform_real_distribution<>(0.5, 3.0)(rng), b = std::uniform_real_distribution<>(0.2, 2.0)(rng);
+      Eigen::MatrixXd& rest = out.animation.rest;
+      for (int i = 0; i < rest.rows(); ++i) {
+        const double x = rest(i, 0);
+        rest(i, 1) += b * std::sin(a * x);
+        rest(i, 2) *= 1 + 0.5 * std::cos(x);
+      }
+      out.animation.poses = hyperskin::skin(rest, out.truth);
+    }
+    std::snprintf(text, sizeof text, "%s, H=%d, N=%d, P=%d, angle %.2f, cutoff %.2f%s", kind == 3 ? "warped tube" : "tube",
+                  so.handles, out.animation.num_vertices(), P, angle, cutoff, affine ? ", affine" : "");
+  }
+  out.kind = text;
+  if (rng() % 4 == 0) {  // one bone moves in 2 poses only
+    const int j = static_cast<int>(rng() % out.truth.num_handles());
+    for (int p = 0; p < P; ++p)
+      if (p % std::max(1, P / 2) != 1) hyperskin::set_transform_at(out.truth.transforms, p, j, Eigen::Matrix3d::Identity());
+    out.animation.poses = hyperskin::skin(out.animation.rest, out.truth);
+    out.kind += ", a bone that moves in 2 poses";
+  }
+  out.animation.rest *= scale;
+  out.animation.poses *= scale;
+  if (scale != 1.0) {
+    char units[32];
+    std::snprintf(units, sizeof units, ", units ×%g", scale);
+    out.kind += units;
+  }
+  out.rigid = !affine;
+  return out;
+}
+
+/// --exact-rigs: `count` random exact rigs from `seed`, each fitted with its true bone count.
+void exact_rigs_table(int count, unsigned seed) {
+  struct Tally {
+    int fits = 0, missed = 0, few_poses = 0, few_poses_missed = 0;
+  };
+  std::map<std::string, Tally> tally;
+  std::vector<std::string> misses;
+  for (int t = 0; t < count; ++t) {
+    std::mt19937 rng(seed * 1000 + static_cast<unsigned>(t));
+    const ExactRig e = random_exact_rig(rng);
+    const int H = e.truth.num_handles(), P = e.animation.num_poses();
+    int influences = 0;
+    for (int i = 0; i < e.truth.weights.rows(); ++i)
+      influences = std::max(influences, static_cast<int>((e.truth.weights.row(i).array() > 0).count()));
+    struct Mode {
+      const char* name;
+      bool rigid;
+      int k;
+    };
+    std::vector<Mode> modes = {{"dense", false, 0}};
+    if (e.rigid) modes.push_back({"--rigid", true, 0});
+    if (e.rigid && influences <= 4 && H > 4) modes.push_back({"--rigid -K 4", true, 4});
+    for (const Mode& m : modes) {
+      hyperskin::FitOptions o;
+      o.handles = H;
+      o.refine.rigid = m.rigid;
+      o.refine.max_influences = m.k;
+      double e_rms = std::numeric_limits<double>::infinity();
+      try {
+        e_rms = hyperskin::fit(e.animation, o).metrics.e_rms;
+      } catch (const std::exception&) {  // (counts as a miss)
+      }
+      const bool missed = !(e_rms < 1e-3);
+      Tally& c = tally[m.name];
+      ++c.fits, c.missed += missed;
+      if (P <= 6) ++c.few_poses, c.few_poses_missed += missed;
+      if (missed) {
+        char line[320];
+        std::snprintf(line, sizeof line, "- #%d %s: E_RMS %.3g (%s)", t, m.name, e_rms, e.kind.c_str());
+        misses.emplace_back(line);
+      }
+    }
+  }
+  std::printf("| fit | exact rigs fitted | above E_RMS 1e-3 | of them with 4 or 6 poses |\n|---|---|---|---|\n");
+  for (const auto& [name, c] : tally)
+    std::printf("| %s | %d | %d | %d of %d |\n", name.c_str(), c.fits, c.missed, c.few_poses_missed, c.few_poses);
+  std::printf("\n%d random exact rigs from seed %u (%d thread(s)); the fits above E_RMS 1e-3:\n", count, seed,
+              omp_get_max_threads());
+  for (const std::string& m : misses) std::printf("%s\n", m.c_str());
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   hyperskin::app::use_malloc_tunables(argv);  // as the CLI does (malloc_tunables.h)
   CLI::App cli{"hyperskin benchmark: end-to-end time and error per workload (median of --repeat runs)"};
-  int repeat = 1, threads = 0;
+  int repeat = 1, threads = 0, exact_rigs = 0;
+  unsigned seed = 1;
   std::string only;
   bool synthetic = false, huge = false, scaling = false, compress = false;
   cli.add_option("--repeat", repeat, "Runs per workload; the table shows medians")->capture_default_str();
@@ -122,8 +296,15 @@ int main(int argc, char** argv) {
   cli.add_flag("--scaling", scaling, "Also print how the total time grows with N, P and H");
   cli.add_flag("--compress", compress,
                "Also time compress (at budgets of the paper's Table 3) and decoding on the shared animations");
+  cli.add_option("--exact-rigs", exact_rigs,
+                 "Only fit this many random exact rigs with their true bone count and count those above E_RMS 1e-3");
+  cli.add_option("--seed", seed, "The random exact rigs' seed")->capture_default_str();
   CLI11_PARSE(cli, argc, argv);
   if (threads > 0) omp_set_num_threads(threads);
+  if (exact_rigs > 0) {
+    exact_rigs_table(exact_rigs, seed);
+    return 0;
+  }
 
   const std::string data = HYPERSKIN_DATA_DIR;
   std::vector<Workload> workloads;

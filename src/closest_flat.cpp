@@ -380,6 +380,15 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // trajectories, too few for its blend structure. Where nothing came of them and they lack dimensions, the
       // trajectories with the homogeneous row appended (detail/flat_start.h) hold all 4.
       if (!stop && !blend_starts(false) && rank_deficient && !stop) blend_starts(true);
+      // With rigid_starts, the PCA starts as well wherever the trajectories do not rule out an exact rig of H bones
+      // (4H ≥ 3P, or fewer than 4H dimensions: see ClosestFlatOptions::rigid_starts). There the starts above missed
+      // exact rigs that a PCA start finds: a bone that moves in a few poses only or little, several pieces with few
+      // poses (`hyperskin_bench --exact-rigs 300`, seeds 1–3: rigid fits above E_RMS 1e-3 38 → 21 of 669, with
+      // K = 4 37 → 17 of 460, none worse). Of the shared animations only cat-poses (4H ≥ 3P) runs them: 0.04 s more,
+      // the same rigs.
+      if (options.rigid_starts && !stop && (rigid_starts_need_pca(handles, P) || rank_deficient) &&
+          !(e_rms(best.state.error) < kExactStart))
+        pca_starts();
     }
     if (best.state.flat.size() == 0) pca_starts();
     best.bones_flat = std::move(fewer_bones_fit);
@@ -387,7 +396,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   };
   Start start = picked.empty() ? pca_start() : coarse_start();
   if (release) *release = Eigen::MatrixXd();  // (not read past the start)
-  if (needs_transforms && start.state.flat.size() == 0) {
+  if (needs_transforms) {  // (also beside a flat: a start that needed them may be better)
     result.needs_vertex_transforms = true;
     return result;
   }

@@ -51,8 +51,9 @@ FitResult fit_animation(const Animation& animation, const FitOptions& options, c
 /// Steps 1 and 2 for `handles` handles. Step 2's starts made of rigid motions (ClosestFlatOptions::rigid_starts, in
 /// the automatic choice) come from the trajectories, not from Step 1's transforms: there Step 2 is tried without them
 /// first, and Step 1 runs only where none of those starts applies (one handle, known beforehand; else
-/// ClosestFlatResult::needs_vertex_transforms). Measured on pcow H=18 `--rigid -K 4`: Step 1 took 0.04–0.10 s and
-/// 57 MB there.
+/// ClosestFlatResult::needs_vertex_transforms) or where Step 2 runs its PCA starts too (rigid_starts_need_pca, known
+/// beforehand; trajectories that may be an exact rig's, known in Step 2). Measured on pcow H=18 `--rigid -K 4`:
+/// Step 1 took 0.04–0.10 s and 57 MB there.
 /// @param[in]  unit            the animation in the fit's normalised coordinates
 /// @param[in]  step1_progress  receives Step 1's event (also where it is not needed); progress, Step 2's
 /// @param[out] step1_seconds   Step 1's time (0 where it did not run)
@@ -61,22 +62,28 @@ ClosestFlatResult steps_one_and_two(const Animation& unit, const FitOptions& opt
                                     double& step1_seconds) {
   step1_seconds = 0;
   const ClosestFlatOptions& flat = options.closest_flat;
-  if (flat.rigid_starts && flat.start_fraction == 0 && handles > 1) {
+  const int P = unit.num_poses();
+  bool asked = false;  // Step 2 ran without Step 1's transforms and asked for them
+  if (flat.rigid_starts && flat.start_fraction == 0 && handles > 1 && !rigid_starts_need_pca(handles, P)) {
     if (step1_progress)
       step1_progress(Progress{"vertex_transforms", "not needed: Step 2 starts from rigid motions of the trajectories",
                               -1, -1.0, 0.0, true});
     ClosestFlatResult step2 = fit_closest_flat(unit, Eigen::MatrixXd(), Eigen::VectorXd(), handles, flat, progress);
     if (!step2.needs_vertex_transforms) return step2;
+    asked = true;
   }
   const auto t = std::chrono::steady_clock::now();
-  const int n = unit.num_vertices(), P = unit.num_poses();
+  const int n = unit.num_vertices();
   // With Step 2's coarse phase, Step 2 uses Step 1's transforms of the innermost coarse level's vertices only.
   const std::vector<int> coarse = innermost_coarse_vertices(n, P, flat.subsample_vertices, handles);
   // (Step 1's 12P transforms per vertex are freed as soon as Step 2 has chosen its start.)
   VertexTransformsResult step1 = estimate_vertex_transforms(unit, options.vertex_transforms, coarse);
   step1_seconds = seconds_since(t);
   if (step1_progress)
-    step1_progress(Progress{"vertex_transforms", "per-vertex transforms estimated", -1, -1.0, step1_seconds, true});
+    step1_progress(Progress{"vertex_transforms",
+                            asked ? "per-vertex transforms estimated after all: Step 2's PCA starts need them"
+                                  : "per-vertex transforms estimated",
+                            -1, -1.0, step1_seconds, true});
   return fit_closest_flat(unit, std::move(step1.transforms), step1.errors, handles, flat, progress);
 }
 

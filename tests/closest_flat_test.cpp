@@ -1,6 +1,7 @@
 // Tests of Step 2 (closest_flat.h).
 #include <gtest/gtest.h>
 #include <hyperskin/closest_flat.h>
+#include <hyperskin/metrics.h>
 #include <hyperskin/simplex.h>
 #include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
@@ -304,6 +305,39 @@ TEST(ClosestFlat, RigidStartsNeedNoVertexTransformsAndAskForThemWhereNoneApplies
   // Transforms of the wrong size are still an error.
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);
   EXPECT_THROW(fit_closest_flat(s.animation, t.transforms.leftCols(5), t.errors.head(5), 8, o), Error);
+}
+
+// With rigid_starts the PCA starts run too, and ask for Step 1's transforms, wherever the trajectories do not rule out
+// an exact rig: 4H ≥ 3P, or trajectories that span fewer than 4H dimensions (a character's joints tie the transform
+// columns of the bones that meet there). A noisy tube with 3P > 4H asks for nothing (the test above).
+TEST(ClosestFlat, RigidStartsAddThePcaStartsWhereTheTrajectoriesMayBeAnExactRig) {
+  ClosestFlatOptions o;
+  o.rigid_starts = true;
+  const Eigen::MatrixXd none;
+  const Eigen::VectorXd no_errors;
+  SyntheticCharacterOptions co;
+  co.poses = 20;  // 60 rows, more than the 24 of 6 bones
+  const Animation character = make_synthetic_character(co).animation;
+  EXPECT_FALSE(rigid_starts_need_pca(6, 20));
+  const ClosestFlatResult asked = fit_closest_flat(character, none, no_errors, 6, o);
+  EXPECT_TRUE(asked.needs_vertex_transforms);
+  EXPECT_EQ(asked.flat.size(), 0);
+  const VertexTransformsResult t = estimate_vertex_transforms(character);
+  const ClosestFlatResult given = fit_closest_flat(character, t.transforms, t.errors, 6, o);
+  EXPECT_FALSE(given.needs_vertex_transforms);
+  EXPECT_EQ(given.start, "pca");
+  EXPECT_LT(e_rms_from_squared_error(given.squared_error, character.num_vertices(), 20,
+                                     bounding_box_diagonal(character.rest)),
+            1e-3);
+  // Few poses: 4 poses (12 rows) and 8 handles (32 columns) rule nothing out.
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 4;
+  so.rings = 12;
+  so.noise = 1e-4;
+  const Animation few = make_synthetic_animation(so).animation;
+  EXPECT_TRUE(rigid_starts_need_pca(8, 4));
+  EXPECT_TRUE(fit_closest_flat(few, none, no_errors, 8, o).needs_vertex_transforms);
 }
 
 // With coarse_only (a rigid refinement's Step 2) the iterations run on the coarse level alone and every vertex is

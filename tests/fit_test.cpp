@@ -97,6 +97,23 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
   EXPECT_EQ(one[0], "per-vertex transforms estimated");
   expect_valid_weights(single.rig.weights);
   EXPECT_EQ(single.start, "pca");
+  // Where the trajectories may be an exact rig's (a character's joints: fewer dimensions than 4H), Step 2 asks for
+  // the transforms for its PCA starts, and Step 1 runs after all.
+  SyntheticCharacterOptions co;
+  co.poses = 20;
+  std::vector<std::string> character;
+  FitOptions fo;
+  fo.handles = 6;
+  fo.refine.rigid = true;
+  const FitResult c = fit(make_synthetic_character(co).animation, fo, [&](const Progress& p) {
+    if (p.stage == "vertex_transforms") character.push_back(p.message);
+    return true;
+  });
+  ASSERT_EQ(character.size(), 2u);
+  EXPECT_NE(character[0].find("not needed"), std::string::npos);
+  EXPECT_NE(character[1].find("after all"), std::string::npos);
+  EXPECT_GT(c.seconds_vertex_transforms, 0.0);
+  EXPECT_LT(c.metrics.e_rms, 1e-3);
 }
 
 TEST(Fit, ResultDoesNotDependOnUnits) {
@@ -494,6 +511,36 @@ TEST(ExactRig, RigidRefinementRecoversExactRigs) {
   EXPECT_LT(exact_fit_error(pieces, 4, true), 1e-3);
   EXPECT_LT(exact_fit_error(four_influences(), 8, true, 4), 1e-3);
   EXPECT_LT(exact_fit_error(rigid_tube(6, 30, 28, 48).animation, 6, true), 1e-3);
+}
+
+// Rigid fits of exact rigs that Step 2's starts from the trajectories alone missed, where its PCA starts now run too
+// (ClosestFlatOptions::rigid_starts). A character whose bone j moves in 2 of 20 poses only (in the others it is the
+// identity): 2 of these 36 fits ended at E_RMS 1.0 and 4.4e-3 without them.
+TEST(ExactRig, RigidFitsOfACharacterWithABoneThatMovesInFewPoses) {
+  for (unsigned seed = 1; seed <= 6; ++seed)
+    for (int j = 0; j < 6; ++j) {
+      SyntheticCharacterOptions co;
+      co.poses = 20;
+      co.max_angle = 0.3;
+      co.seed = seed;
+      SyntheticAnimation s = make_synthetic_character(co);
+      for (int p = 0; p < co.poses; ++p)
+        if (p % 10 != 1) set_transform_at(s.truth.transforms, p, j, Eigen::Matrix3d::Identity());
+      s.animation.poses = skin(s.animation.rest, s.truth);
+      EXPECT_LT(exact_fit_error(s.animation, 6, true), 1e-3) << "seed " << seed << ", bone " << j;
+    }
+}
+
+// Four pieces of 3, 2, 2 and 2 bones with 10 poses: 30 rows, fewer than 9 bones' 36 transform columns, so that the
+// trajectories cannot tell the bones apart (no blend start). 7 of these 10 rigid fits ended at E_RMS 3.2e-3 to 2.5e-2
+// without the PCA starts.
+TEST(ExactRig, RigidFitsOfFourPiecesWithTenPoses) {
+  for (unsigned seed = 1; seed <= 10; ++seed) {
+    std::vector<SyntheticAnimation> parts;
+    const int bones[4] = {3, 2, 2, 2};
+    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 10, 100 * seed + k, 12, 1.5, 0.05));
+    EXPECT_LT(exact_fit_error(side_by_side(parts), 9, true), 1e-3) << "seed " << seed;
+  }
 }
 
 // The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user

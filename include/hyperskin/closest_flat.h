@@ -56,7 +56,10 @@ struct ClosestFlatOptions {
   /// rows and R = 266). 0 = the full rows.
   double row_tolerance = 0.01;
   /// In the automatic choice (start_fraction 0), only the starts made of rigid motions: the rigid clusters of the
-  /// trajectories and the blend structure; the PCA starts only where neither applies. fit() sets it for a rigid
+  /// trajectories and the blend structure; the PCA starts only where neither applies or where the trajectories do
+  /// not rule out an exact rig (rigid_starts_need_pca, and trajectories that span fewer than 4H dimensions across a
+  /// clear gap, as an exact rig's with joints: there the starts from the trajectories missed exact rigs that a PCA
+  /// start finds). fit() sets it for a rigid
   /// refinement, which takes from the flat only its rigid points (Refiner::rotations_in_span) and the weights' largest
   /// entries: measured on horse-gallop H=30, pcow H=18 and cat-poses H=25 with `--rigid -K 4`, the same rigs in 0.05
   /// to 0.23 s less, and every exact-rig test passes with it even for dense fits (but horse-gallop's dense fit ends
@@ -97,7 +100,7 @@ inline constexpr std::array kClosestFlatOptions = {
             "of the energy that H handles must leave out (0 = every coordinate of every pose)"),
     declare("rigid_starts", &ClosestFlatOptions::rigid_starts, OptionGroup::solver, any_value(),
             "Step 2: only the starts made of rigid motions (rigid clusters, the trajectories' blend structure; PCA "
-            "only where neither applies); always with --rigid"),
+            "only where neither applies or the trajectories may be an exact rig's); always with --rigid"),
     declare("flat_coarse_only", &ClosestFlatOptions::coarse_only, OptionGroup::solver, any_value(),
             "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; always "
             "with --rigid"),
@@ -147,14 +150,21 @@ std::vector<int> coarse_vertices(int num_vertices, int num_poses, int count, int
 /// read (its PCA starts), so Step 1 need run on no others.
 std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int count, int handles);
 
+/// Whether Step 2 with rigid_starts (in the automatic choice) runs its PCA starts, which read Step 1's transforms,
+/// whatever the trajectories: with 4H ≥ 3P, where H bones' 4H transform columns can make any trajectories, so that
+/// nothing rules out an exact rig. (Where 4H < 3P it runs them only if the trajectories span fewer than 4H
+/// dimensions, which only Step 2 finds out: then it asks for the transforms, ClosestFlatResult::needs_vertex_transforms.)
+inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >= 3 * poses; }
+
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
 ///                                names, in that order (then Step 1 need not run on the others); or none (12P
 ///                                or 0 by 0, no residuals) with rigid_starts and start_fraction 0, whose starts come
-///                                from the trajectories: where none of them applies (one handle, say) the result
-///                                has needs_vertex_transforms set and no flat, and Step 1 must run after all
+///                                from the trajectories: where none of them applies (one handle, say), or where the
+///                                PCA starts run too (see rigid_starts), the result has needs_vertex_transforms set
+///                                and no flat, and Step 1 must run after all
 /// @param[in] handles             H ≥ 1
 /// @param[in] progress            optional; receives one event per iteration (error = E_RMS)
 ClosestFlatResult fit_closest_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
