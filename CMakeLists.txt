@@ -69,6 +69,7 @@ add_library(hyperskin_core
   src/synthetic.cpp
   src/quantize.cpp
   src/detail/animation_checks.cpp
+  src/detail/flat_newton.cpp
   src/detail/flat_solver.cpp
   src/detail/flat_start.cpp
   src/detail/lbfgs.cpp

@@ -10,6 +10,7 @@
 #include <numeric>
 #include <optional>
 
+#include "detail/flat_newton.h"
 #include "detail/flat_solver.h"
 #include "detail/flat_start.h"
 #include "detail/lbfgs.h"
@@ -32,6 +33,15 @@ constexpr int kClusterRounds = 20;
 /// E_RMS below which the start from the blend structure of fewer bones than handles is kept (the bar for an exact rig
 /// recovered).
 constexpr double kExactStart = 1e-3;
+
+/// Gauss–Newton steps after the iterations (detail/flat_newton.h), on small problems only: where one step's normal
+/// matrix costs at most kNewtonStepWork multiply-adds (newton_work) and has at most kNewtonUnknowns rows (18 MB), at
+/// most kNewtonSteps of them and kNewtonWork multiply-adds in all; each step must remove at least a fraction
+/// kNewtonGain of the energy for the next one to run.
+constexpr double kNewtonStepWork = 2e9, kNewtonWork = 3e10;
+constexpr int kNewtonUnknowns = 1536;
+constexpr int kNewtonSteps = 100;
+constexpr double kNewtonGain = 0.01;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
 /// step, normalised, then the local step), which the weighted energy always uses.
@@ -437,6 +447,26 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     if (k >= options.tolerance_window &&
         objectives[k - options.tolerance_window] - objectives[k] < options.relative_tolerance * objectives[k])
       break;
+  }
+  // Small problems: Gauss–Newton steps from the best flat, where the iterations stopped above an exact fit
+  // (detail/flat_newton.h: they converge where the iterations crawl, with few spare equations per vertex).
+  const int flat_rows = static_cast<int>(solver.rows().rows());
+  const double newton_work = detail::newton_work(n, handles, flat_rows);
+  if (!weighted && !stop && max_iterations > 0 && e_rms(best_error) > kExactStart && newton_work > 0 &&
+      newton_work <= kNewtonStepWork && 4 * handles * flat_rows <= kNewtonUnknowns) {
+    State polished = current.flat == best_flat ? current : solver.evaluate(best_flat, false);
+    const int steps = static_cast<int>(std::min<double>(kNewtonSteps, kNewtonWork / newton_work));
+    polished = detail::newton_steps(solver, std::move(polished), steps, kNewtonGain, floor,
+                                    [&](int step, const State& s) {
+                                      result.history.push_back(s.error);
+                                      result.newton_steps = step;
+                                      report("Gauss-Newton step " + std::to_string(step), iteration + step, s.error);
+                                      return !stop;
+                                    });
+    if (polished.error < best_error) {
+      best_flat = polished.flat, best_error = polished.error;
+      current = std::move(polished);
+    }
   }
   result.stopped_early = stop;
   result.iterations = iteration;

@@ -211,6 +211,7 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   result.seconds_closest_flat = seconds_since(t) - result.seconds_vertex_transforms;
   result.flat_iterations = step2.iterations;
   result.flat_coarse_iterations = step2.coarse_iterations;
+  result.flat_newton_steps = step2.newton_steps;
   result.start_fraction = step2.start_fraction;
   result.start = step2.start;
   result.flat_rows = step2.rows;
@@ -234,7 +235,10 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   relay(Progress{"closest_flat",
                  "flat fitted: " + std::to_string(step2.iterations) + " iterations" +
                      (step2.coarse_iterations > 0 ? " (after " + std::to_string(step2.coarse_iterations) + " coarse)"
-                                                  : ""),
+                                                  : "") +
+                     (step2.newton_steps > 0 ? " and " + std::to_string(step2.newton_steps) + " Gauss-Newton step" +
+                                                   (step2.newton_steps > 1 ? "s" : "")
+                                             : ""),
                  step2.iterations, result.flat_e_rms, result.seconds_closest_flat, true});
 
   t = std::chrono::steady_clock::now();

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "detail/flat_newton.h"       // the Gauss–Newton steps' budget (src/detail)
 #include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
 #include "detail/flat_start.h"        // the starts (src/detail)
 #include "detail/parallel.h"          // ScopedThreads (src/detail)
@@ -85,6 +86,38 @@ TEST(ClosestFlat, LbfgsReachesALowerErrorThanTheAlternationInTheSameIterations) 
   ClosestFlatOptions lbfgs = o;
   lbfgs.lbfgs_memory = 5;
   EXPECT_LT(error(lbfgs), error(o));
+}
+
+// Small problems that the iterations leave above E_RMS 1e-3 get Gauss–Newton steps (detail/flat_newton.h): each lowers
+// the energy, and on an exact rig with 4 poses (12 rows, 8 handles) they finish what 10 iterations began.
+TEST(ClosestFlat, GaussNewtonStepsFinishASmallExactRig) {
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 4;
+  so.affine = 0.1;
+  so.rings = 30;
+  so.segments = 12;
+  so.seed = 2;
+  const Animation a = make_synthetic_animation(so).animation;
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  ClosestFlatOptions o;
+  o.max_iterations = 10;
+  const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 8, o);
+  const auto e_rms = [&](double squared) {
+    return e_rms_from_squared_error(squared, a.num_vertices(), 4, bounding_box_diagonal(a.rest));
+  };
+  EXPECT_EQ(r.iterations, 10);
+  ASSERT_GT(r.newton_steps, 0);
+  ASSERT_EQ(r.history.size(), static_cast<size_t>(r.iterations + r.newton_steps));
+  EXPECT_GT(e_rms(r.history[9]), 1e-3);  // where the iterations stopped
+  for (size_t k = 10; k < r.history.size(); ++k) EXPECT_LT(r.history[k], r.history[k - 1]) << "step " << k - 9;
+  EXPECT_LT(e_rms(r.squared_error), 1e-4);
+  EXPECT_EQ(r.squared_error, r.history.back());
+  // Above the budget (1152 vertices, 8 poses, 4 handles: 3.6e9 multiply-adds per step) no step runs.
+  const SyntheticAnimation large = noisy_tube(2e-3);
+  EXPECT_GT(detail::newton_work(large.animation.num_vertices(), 4, 3 * large.animation.num_poses()), 2e9);
+  const VertexTransformsResult lt = estimate_vertex_transforms(large.animation);
+  EXPECT_EQ(fit_closest_flat(large.animation, lt.transforms, lt.errors, 4, o).newton_steps, 0);
 }
 
 TEST(ClosestFlat, TheAuthorsWeightedEnergyNeverIncreases) {

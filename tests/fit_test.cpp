@@ -543,6 +543,25 @@ TEST(ExactRig, RigidFitsOfFourPiecesWithTenPoses) {
   }
 }
 
+// Four pieces of 3, 2, 2 and 2 bones with only 4 poses: 12 equations per vertex for 8 free coordinates, so that W and
+// the coordinates are strongly coupled and Step 2's iterations crawl (at 300 iterations seeds 1–10 were all above
+// E_RMS 1e-3: dense fits 1.3e-3 to 0.11, rigid ones 0.018 to 1.5). Its Gauss–Newton steps (detail/flat_newton.h)
+// finish most of them: 8 of those 10 below 1e-3 both ways, 4 of these 6 (seeds 1 and 2 stay in local minima at
+// 0.099 and 2.3e-3).
+TEST(ExactRig, FourPiecesWithFourPoses) {
+  int dense = 0, rigid = 0;
+  for (unsigned seed = 1; seed <= 6; ++seed) {
+    std::vector<SyntheticAnimation> parts;
+    const int bones[4] = {3, 2, 2, 2};
+    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k, 12, 0.6, 0.05));
+    const Animation a = side_by_side(parts);
+    dense += exact_fit_error(a, 9) < 1e-3;
+    rigid += exact_fit_error(a, 9, true) < 1e-3;
+  }
+  EXPECT_GE(dense, 3);  // (4 measured with GCC; one to spare for other compilers' rounding)
+  EXPECT_GE(rigid, 3);
+}
+
 // The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user
 // rarely knows the count). Any flat that holds the bones' flat then fits, and Step 2 converged to one that does not
 // hold the bones: the dense fits passed, but the rigid refinement missed them. The start from the blend structure

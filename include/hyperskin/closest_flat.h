@@ -115,6 +115,9 @@ struct ClosestFlatResult {
   double squared_error = 0;   ///< Σ_i |V̄_i W z_i − v'_i|² (unweighted)
   int iterations = 0;         ///< local/global iterations run on all vertices (after the start)
   int coarse_iterations = 0;  ///< iterations run on the coarse subset first (see subsample_vertices)
+  /// Gauss–Newton steps after the iterations (small problems that the iterations left above E_RMS 1e-3: see
+  /// fit_closest_flat); history has an entry for each.
+  int newton_steps = 0;
   double start_fraction = 0;  ///< the start fraction used (0 unless a PCA start won)
   /// The start that won: "pca" (of Step 1's transforms), "rigid_clusters" (rigid motions of clusters of the
   /// trajectories) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
@@ -131,7 +134,7 @@ struct ClosestFlatResult {
   /// these vertices' trajectories (0 for 3P; squared_error includes it).
   int rows = 0;
   double left_out_e_rms = 0;
-  std::vector<double> history;  ///< unweighted squared error after each iteration
+  std::vector<double> history;  ///< unweighted squared error after each iteration (and Gauss–Newton step)
   bool stopped_early = false;   ///< the progress callback asked to stop
   /// Called without Step 1's transforms, a start needed them: no flat; call again with them (fit_closest_flat).
   bool needs_vertex_transforms = false;
@@ -156,7 +159,10 @@ std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int 
 /// dimensions, which only Step 2 finds out: then it asks for the transforms, ClosestFlatResult::needs_vertex_transforms.)
 inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >= 3 * poses; }
 
-/// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration.
+/// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration. On small problems
+/// (N·(R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the iterations
+/// leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 % of the
+/// energy: with few spare equations per vertex the iterations crawl there.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()

@@ -95,6 +95,7 @@ struct FitResult {
   double seconds_vertex_transforms = 0, seconds_closest_flat = 0, seconds_simplex = 0, seconds_refine = 0;
   int flat_iterations = 0;           ///< Step 2 iterations run on all vertices
   int flat_coarse_iterations = 0;    ///< Step 2 iterations run first on the coarse subset
+  int flat_newton_steps = 0;         ///< Step 2's Gauss–Newton steps after its iterations (ClosestFlatResult)
   double start_fraction = 0;         ///< Step 2's start: the fraction of best-fitted vertices used (0: not PCA)
   std::string start;                 ///< Step 2's start that won (ClosestFlatResult::start)
   int flat_rows = 0;                 ///< the rows Step 2 iterated on (ClosestFlatResult::rows)

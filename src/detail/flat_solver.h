@@ -57,6 +57,11 @@ class FlatSolver {
   /// Moves every column to unit distance from the columns' centroid (same affine hull, better conditioning).
   static void normalize(Eigen::MatrixXd& flat);
 
+  /// The 4 by N homogeneous rest positions, and the R by N targets the energy compares with (the poses' rows, or
+  /// their reduced rows).
+  const Eigen::MatrixXd& vbar() const { return vbar_; }
+  const Eigen::MatrixXd& rows() const { return reduced() ? reduced_poses_ : poses_; }
+
   /// Σ_i |v'_i|², the energy of the zero reconstruction (a scale for "exactly zero"; the full rows' also when
   /// reduced).
   double target_energy() const { return target_norms_.sum(); }
@@ -64,8 +69,6 @@ class FlatSolver {
  private:
   void local_step(const Eigen::MatrixXd& flat, bool weighted, Eigen::MatrixXd& coords, Eigen::VectorXd& errors,
                   Eigen::VectorXd& omega) const;
-
-  const Eigen::MatrixXd& rows() const { return reduced() ? reduced_poses_ : poses_; }
 
   const Eigen::MatrixXd& poses_;  // 3P by N
   Eigen::MatrixXd basis_;         // 3P by R, or empty

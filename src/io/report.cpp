@@ -95,6 +95,7 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
       {"closest_flat",
        {{"iterations", result.flat_iterations},
         {"coarse_iterations", result.flat_coarse_iterations},
+        {"newton_steps", result.flat_newton_steps},
         {"start_fraction_used", result.start_fraction},
         {"start_used", result.start},
         {"rows", result.flat_rows},

@@ -1,0 +1,89 @@
+#include "flat_newton.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+
+#include "parallel.h"
+
+namespace hyperskin::detail {
+namespace {
+
+/// JᵀJ = Σ_i P_i ⊗ k_ik_iᵀ (4H·R square; entry (r·4H + q, s·4H + q') for rows r, s and stacked indices q, q') from
+/// every vertex's complement basis C_i (P_i = C_iC_iᵀ, R by R − rank of its affine directions): one symmetric rank
+/// update per block of vertices with the columns C_i(:, t) ⊗ k_i.
+Eigen::MatrixXd normal_matrix(const FlatSolver& solver, const FlatSolver::State& s, const Eigen::MatrixXd& x) {
+  const Eigen::MatrixXd& vbar = solver.vbar();
+  const int n = static_cast<int>(vbar.cols()), H = static_cast<int>(s.coords.rows()), R = static_cast<int>(x.cols());
+  const int m = 4 * H, size = m * R;
+  Eigen::MatrixXd normal = parallel_block_sum<Eigen::MatrixXd>(
+      n, kVertexBlock, [&] { return Eigen::MatrixXd::Zero(size, size).eval(); },
+      [&](int b, int e, Eigen::MatrixXd& out) {
+        Eigen::MatrixXd points(H, R), directions(R, H - 1), columns(size, (e - b) * R);
+        Eigen::VectorXd k(m);
+        int used = 0;
+        for (int i = b; i < e; ++i) {
+          for (int a = 0; a < 4; ++a) k.segment(a * H, H) = vbar(a, i) * s.coords.col(i);
+          // Row j of `points`: handle j's prediction at v̄_i; the affine directions are the differences from the
+          // last handle's, and P_i projects onto their complement.
+          points = vbar(0, i) * x.topRows(H);
+          for (int a = 1; a < 4; ++a) points += vbar(a, i) * x.middleRows(a * H, H);
+          for (int j = 0; j + 1 < H; ++j) directions.col(j) = (points.row(j) - points.row(H - 1)).transpose();
+          const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(directions);
+          const int rank = static_cast<int>(qr.rank());
+          const Eigen::MatrixXd q = qr.householderQ();  // R by R: its last R − rank columns are C_i
+          for (int t = rank; t < R; ++t, ++used)
+            for (int r = 0; r < R; ++r) columns.col(used).segment(r * m, m) = q(r, t) * k;
+        }
+        out.selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
+      });
+  return normal;
+}
+
+}  // namespace
+
+double newton_work(int vertices, int handles, int rows) {
+  const double m = 4.0 * handles * rows;
+  return static_cast<double>(vertices) * std::max(rows - handles + 1, 0) * m * m;
+}
+
+FlatSolver::State newton_steps(const FlatSolver& solver, FlatSolver::State s, int max_steps, double min_gain,
+                               double floor, const std::function<bool(int, const FlatSolver::State&)>& report) {
+  const int H = static_cast<int>(s.coords.rows());
+  if (H < 2 || s.weighted) return s;
+  double mu = 1e-3;  // the damping, relative to the normal matrix's diagonal
+  for (int step = 1; step <= max_steps && s.error > floor; ++step) {
+    const Eigen::MatrixXd x = stacked_transforms(s.flat);  // 4H by R
+    const TransformSystem system = solver.system(s);
+    // Σ_i k_i r_iᵀ: half the energy's gradient (P_i r_i = r_i at the optimal coordinates).
+    const Eigen::MatrixXd gradient = system.lhs * x - system.rhs;
+    const Eigen::MatrixXd normal = normal_matrix(solver, s, x);
+    const Eigen::VectorXd diagonal = normal.diagonal();
+    const double top = diagonal.maxCoeff();
+    bool improved = false;
+    for (int tries = 0; tries < 8 && !improved; ++tries, mu *= 4) {
+      // (JᵀJ + μ diag) d = −g: Levenberg–Marquardt (the diagonal also damps the gauge's null directions).
+      Eigen::MatrixXd damped = normal;
+      damped.diagonal() += mu * (diagonal.array() + 1e-12 * top).matrix();
+      const Eigen::LDLT<Eigen::MatrixXd> ldlt(damped.selfadjointView<Eigen::Lower>());
+      const Eigen::VectorXd d = ldlt.solve(-gradient.reshaped());
+      if (!d.allFinite()) continue;
+      Eigen::MatrixXd flat = unstacked_transforms(x + d.reshaped(x.rows(), x.cols()));
+      FlatSolver::normalize(flat);
+      if (!flat.allFinite()) continue;
+      FlatSolver::State trial = solver.evaluate(flat, false);
+      if (trial.error < s.error) {
+        const double gain = (s.error - trial.error) / s.error;
+        s = std::move(trial);
+        improved = true;
+        mu = std::max(mu / 12, 1e-12);  // (the loop's ×4 follows)
+        if (report && !report(step, s)) return s;
+        if (gain < min_gain) return s;
+      }
+    }
+    if (!improved) break;
+  }
+  return s;
+}
+
+}  // namespace hyperskin::detail
