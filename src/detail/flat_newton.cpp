@@ -19,10 +19,16 @@ Eigen::MatrixXd normal_matrix(const FlatSolver& solver, const FlatSolver::State&
   Eigen::MatrixXd normal = parallel_block_sum<Eigen::MatrixXd>(
       n, kVertexBlock, [&] { return Eigen::MatrixXd::Zero(size, size).eval(); },
       [&](int b, int e, Eigen::MatrixXd& out) {
-        Eigen::MatrixXd points(H, R), directions(R, H - 1), columns(size, (e - b) * R);
+        // The columns of kChunk vertices at a time (at most R each): 19 MB at the largest size allowed.
+        constexpr int kChunk = 32;
+        Eigen::MatrixXd points(H, R), directions(R, H - 1), columns(size, kChunk * R);
         Eigen::VectorXd k(m);
         int used = 0;
         for (int i = b; i < e; ++i) {
+          if (used + R > columns.cols()) {
+            out.selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
+            used = 0;
+          }
           for (int a = 0; a < 4; ++a) k.segment(a * H, H) = vbar(a, i) * s.coords.col(i);
           // Row j of `points`: handle j's prediction at v̄_i; the affine directions are the differences from the
           // last handle's, and P_i projects onto their complement.
