@@ -394,8 +394,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // (4H ≥ 3P, or fewer than 4H dimensions: see ClosestFlatOptions::rigid_starts). There the starts above missed
       // exact rigs that a PCA start finds: a bone that moves in a few poses only or little, several pieces with few
       // poses (`hyperskin_bench --exact-rigs 300`, seeds 1–3: rigid fits above E_RMS 1e-3 38 → 21 of 669, with
-      // K = 4 37 → 17 of 460, none worse). Of the shared animations only cat-poses (4H ≥ 3P) runs them: 0.04 s more,
-      // the same rigs.
+      // K = 4 37 → 17 of 460, none worse). Of the shared animations cat-poses, the cylinder and the cube (4H ≥ 3P) run
+      // them: cat-poses the same E_RMS in 0.05 s more, the cylinder's `-K 4` rig 5.2194e-5 → 5.2201e-5.
       if (options.rigid_starts && !stop && (rigid_starts_need_pca(handles, P) || rank_deficient) &&
           !(e_rms(best.state.error) < kExactStart))
         pca_starts();
