@@ -3,6 +3,7 @@
 // detail/flat_start.
 #include <hyperskin/closest_flat.h>
 #include <hyperskin/metrics.h>
+#include <hyperskin/refine.h>
 
 #include <algorithm>
 #include <chrono>
@@ -42,6 +43,14 @@ constexpr double kNewtonStepWork = 2e9, kNewtonWork = 3e10;
 constexpr int kNewtonUnknowns = 1536;
 constexpr int kNewtonSteps = 100;
 constexpr double kNewtonGain = 0.01;
+
+/// Small problems (N·3P·H at most kSmallWork: a rigid refinement pass takes a few milliseconds there) where no start
+/// is exact get two more chances, as few-pose exact rigs of several pieces needed (`hyperskin_bench --exact-rigs`):
+/// a start from kRefinedPasses passes of the rigid refinement from the rigid clusters (refine_rig: blended weights,
+/// which the clusters' k-means lacks), and the main iteration from the runner-up start as well as from the best one,
+/// keeping the lower final energy (the few trial iterations had picked a start that ended far above another).
+constexpr double kSmallWork = 2e6;
+constexpr int kRefinedPasses = 30;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
 /// step, normalised, then the local step), which the weighted energy always uses.
@@ -243,7 +252,10 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   const detail::TrajectoryGram* level_gram = rows.gram && rows.gram_level == n ? &*rows.gram : nullptr;
   const bool weighted = options.weight_by_min_singular;
 
-  // The start: from a coarse level, or the best of the PCA starts.
+  // The start: from a coarse level, or the best of the PCA starts. On small problems the runner-up is kept too.
+  const bool small = !options.no_extra_starts && !reduction && picked.empty() &&
+                     static_cast<double>(n) * 3 * P * handles <= kSmallWork;
+  std::optional<Start> second;  // (only where small)
   auto coarse_start = [&]() -> Start {
     // Converge on a spread subset of the vertices first (the flat depends on the shape of the whole cloud of
     // transforms, which a few thousand vertices already show), then finish on all of them from there. The subset has
@@ -310,7 +322,12 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       Iteration iterate(solver, options);
       for (int it = 0; it < trials; ++it) s = iterate(s);
       report(name, -1, s.error);
-      if (best.state.flat.size() == 0 || s.error < best.state.error) best = {std::move(s), fraction, 0, kind, {}};
+      if (best.state.flat.size() == 0 || s.error < best.state.error) {
+        if (small && best.state.flat.size() > 0) second = std::move(best);
+        best = {std::move(s), fraction, 0, kind, {}};
+      } else if (small && (!second || s.error < second->state.error)) {
+        second = Start{std::move(s), fraction, 0, kind, {}};
+      }
     };
     auto pca_starts = [&] {
       if (unavailable) {
@@ -348,6 +365,23 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       if (!reduction && picked.empty()) result.rigid_clusters = {label, motions, kClusterRounds};  // on all N
       try_start(solver.evaluate(solver.to_rows(motions), weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
+      if (small && !stop && !(e_rms(best.state.error) < kExactStart)) {
+        // The rigid refinement from these clusters (its start from them and its other two, then its passes).
+        Rig clustered;
+        clustered.weights = Eigen::MatrixXd::Zero(n, handles);
+        for (int i = 0; i < n; ++i) clustered.weights(i, label[i]) = 1.0;
+        clustered.transforms = motions;
+        RefineOptions refine;
+        refine.rigid = true;
+        refine.max_iterations = kRefinedPasses;
+        refine.cluster_rounds = kClusterRounds;
+        const RigidClusters given{label, motions, kClusterRounds};
+        Eigen::MatrixXd flat = refine_rig(animation, clustered, refine, {}, &given).rig.transforms;
+        FlatSolver::normalize(flat);
+        if (flat.allFinite())
+          try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "refined_clusters",
+                    "start from a rigid refinement of the clusters");
+      }
       // And the flat of the trajectories' blend structure (detail/flat_start.h): exact on an exact rig, where the
       // others can crawl (6 bones with dense weights on a short tube: E_RMS 0.14–0.39 after 3000 iterations from
       // each of them, seed 8 of ExactRig.DenseWeightsOnAShortTube). With fewer bones than handles, the flat of the
@@ -427,47 +461,79 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   // The main iteration, until the objective stalls over a window of iterations (none above the innermost coarse
   // level with coarse_only). The flat kept is the one with the lowest plain error seen (the weighted objective can
   // fall while the plain error rises).
-  State current = std::move(start.state);
-  Eigen::MatrixXd best_flat = current.flat;  // (only the flat: its coordinates are 8·H·N bytes)
-  double best_error = current.error;
   // An exact fit: below this the energy is rounding noise (the local step evaluates it as zᵀQz − 2ℓᵀz + |v'|²).
   const double floor = 1e-15 * solver.target_energy();
-  std::vector<double> objectives = {current.objective};
-  Iteration iterate(solver, options);
-  int iteration = 0;
   const int max_iterations = options.coarse_only && !picked.empty() ? 0 : options.max_iterations;
-  while (iteration < max_iterations && !stop && current.error > floor) {
-    current = iterate(current);
-    ++iteration;
-    objectives.push_back(current.objective);
-    result.history.push_back(current.error);
-    if (current.error < best_error) best_flat = current.flat, best_error = current.error;
-    report((weighted ? "weighted iteration " : "iteration ") + std::to_string(iteration), iteration, current.error);
-    const int k = static_cast<int>(objectives.size()) - 1;
-    if (k >= options.tolerance_window &&
-        objectives[k - options.tolerance_window] - objectives[k] < options.relative_tolerance * objectives[k])
-      break;
-  }
-  // Small problems: Gauss–Newton steps from the best flat, where the iterations stopped above an exact fit
-  // (detail/flat_newton.h: they converge where the iterations crawl, with few spare equations per vertex).
-  const int flat_rows = static_cast<int>(solver.rows().rows());
-  const double newton_work = detail::newton_work(n, handles, flat_rows);
-  if (!weighted && !stop && max_iterations > 0 && e_rms(best_error) > kExactStart && newton_work > 0 &&
-      newton_work <= kNewtonStepWork && 4 * handles * flat_rows <= kNewtonUnknowns) {
-    State polished = current.flat == best_flat ? current : solver.evaluate(best_flat, false);
-    const int steps = static_cast<int>(std::min<double>(kNewtonSteps, kNewtonWork / newton_work));
-    polished = detail::newton_steps(solver, std::move(polished), steps, kNewtonGain, floor,
-                                    [&](int step, const State& s) {
-                                      result.history.push_back(s.error);
-                                      result.newton_steps = step;
-                                      report("Gauss-Newton step " + std::to_string(step), iteration + step, s.error);
-                                      return !stop;
-                                    });
-    if (polished.error < best_error) {
-      best_flat = polished.flat, best_error = polished.error;
-      current = std::move(polished);
+  struct Run {
+    State current;
+    Eigen::MatrixXd best_flat;  // (only the flat: its coordinates are 8·H·N bytes)
+    double best_error = 0;
+    int iterations = 0, newton_steps = 0;
+    std::vector<double> history;
+  };
+  auto converge = [&](State state, const std::string& label) {
+    Run run;
+    run.current = std::move(state);
+    State& current = run.current;
+    run.best_flat = current.flat;
+    run.best_error = current.error;
+    std::vector<double> objectives = {current.objective};
+    Iteration iterate(solver, options);
+    int& iteration = run.iterations;
+    while (iteration < max_iterations && !stop && current.error > floor) {
+      current = iterate(current);
+      ++iteration;
+      objectives.push_back(current.objective);
+      run.history.push_back(current.error);
+      if (current.error < run.best_error) run.best_flat = current.flat, run.best_error = current.error;
+      report(label + (weighted ? "weighted iteration " : "iteration ") + std::to_string(iteration), iteration,
+             current.error);
+      const int k = static_cast<int>(objectives.size()) - 1;
+      if (k >= options.tolerance_window &&
+          objectives[k - options.tolerance_window] - objectives[k] < options.relative_tolerance * objectives[k])
+        break;
+    }
+    // Small problems: Gauss–Newton steps from the best flat, where the iterations stopped above an exact fit
+    // (detail/flat_newton.h: they converge where the iterations crawl, with few spare equations per vertex).
+    const int flat_rows = static_cast<int>(solver.rows().rows());
+    const double newton_work = detail::newton_work(n, handles, flat_rows);
+    if (!weighted && !stop && max_iterations > 0 && e_rms(run.best_error) > kExactStart && newton_work > 0 &&
+        newton_work <= kNewtonStepWork && 4 * handles * flat_rows <= kNewtonUnknowns) {
+      State polished = current.flat == run.best_flat ? current : solver.evaluate(run.best_flat, false);
+      const int steps = static_cast<int>(std::min<double>(kNewtonSteps, kNewtonWork / newton_work));
+      polished = detail::newton_steps(solver, std::move(polished), steps, kNewtonGain, floor,
+                                      [&](int step, const State& s) {
+                                        run.history.push_back(s.error);
+                                        run.newton_steps = step;
+                                        report(label + "Gauss-Newton step " + std::to_string(step), iteration + step,
+                                               s.error);
+                                        return !stop;
+                                      });
+      if (polished.error < run.best_error) {
+        run.best_flat = polished.flat, run.best_error = polished.error;
+        current = std::move(polished);
+      }
+    }
+    return run;
+  };
+  Run run = converge(std::move(start.state), "");
+  if (second && !stop && !(e_rms(run.best_error) < kExactStart)) {
+    Run other = converge(std::move(second->state), "runner-up start: ");
+    const bool better = other.best_error < run.best_error;
+    report(std::string("runner-up start (") + second->kind + ") " + (better ? "kept" : "dropped"), -1,
+           std::min(other.best_error, run.best_error));
+    if (better) {
+      run = std::move(other);
+      result.start_fraction = second->fraction;
+      result.start = second->kind;
     }
   }
+  result.history.insert(result.history.end(), run.history.begin(), run.history.end());
+  result.newton_steps = run.newton_steps;
+  State& current = run.current;
+  const Eigen::MatrixXd& best_flat = run.best_flat;
+  const double best_error = run.best_error;
+  const int iteration = run.iterations;
   result.stopped_early = stop;
   result.iterations = iteration;
 

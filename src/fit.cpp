@@ -325,6 +325,21 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
     result.rigid_metrics.diagonal = diag;  // the rest are relative to the diagonal: unchanged by the units
   }
   result.metrics = compare_to_rig(animation.rest, animation.poses, result.rig);
+  // Step 2's start from a rigid refinement of the clusters (small problems only) can win its trial and still lead to
+  // a worse rig than the others: where it won and the rig is not exact, the fit without it runs too, and the better
+  // rig is kept. (Random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3: 2 of 669 rigid fits were exact
+  // only without it, 11 only with it.)
+  if (!stop && !result.stopped_early && result.start == "refined_clusters" && result.metrics.e_rms > kExactERms &&
+      !options.closest_flat.no_extra_starts) {
+    relay(Progress{"closest_flat",
+                   "E_RMS " + short_number(result.metrics.e_rms) +
+                       " from the start from a rigid refinement: fitting again without the extra starts",
+                   0, result.metrics.e_rms, 0.0, true});
+    FitOptions plain = given;
+    plain.closest_flat.no_extra_starts = true;
+    FitResult other = fit_animation(animation, plain, progress, retry_exact);
+    if (other.metrics.e_rms < result.metrics.e_rms) return other;
+  }
   return result;
 }
 

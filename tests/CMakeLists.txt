@@ -10,7 +10,10 @@ function(hyperskin_test name)
   endif()
   target_compile_options(${name} PRIVATE ${HYPERSKIN_WARNINGS})
   hyperskin_cpu_flags(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  # CTest runs as many test processes as cores (-j), each with OpenMP's team of every core: spinning waits in the
+  # many short parallel regions of small fits then cost 10–20× (ExactRig.RigidFitsOfACharacterWithABoneThatMovesInFew
+  # Poses: 1.5 s alone, 43 s beside another test, 2.0 s there with passive waits).
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
 endfunction()
 
 foreach(t options_test obj_test npy_test dmat_test skin_txt_test rig_io_test scene_test fit_test simplex_test

@@ -66,7 +66,8 @@ TEST(ClosestFlat, EnergyNeverIncreasesAcrossIterations) {
     o.relative_tolerance = 0;
     o.max_iterations = 40;
     const ClosestFlatResult r = fit_closest_flat(s.animation, t.transforms, t.errors, 4, o);
-    ASSERT_EQ(r.history.size(), 40u);
+    EXPECT_EQ(r.iterations, 40);  // (and the Gauss–Newton steps of a small problem after them)
+    ASSERT_EQ(r.history.size(), static_cast<size_t>(40 + r.newton_steps));
     for (size_t k = 1; k < r.history.size(); ++k)
       EXPECT_LE(r.history[k], r.history[k - 1] * (1 + 1e-9)) << "iteration " << k << " variant " << variant;
   }
@@ -113,11 +114,36 @@ TEST(ClosestFlat, GaussNewtonStepsFinishASmallExactRig) {
   for (size_t k = 10; k < r.history.size(); ++k) EXPECT_LT(r.history[k], r.history[k - 1]) << "step " << k - 9;
   EXPECT_LT(e_rms(r.squared_error), 1e-4);
   EXPECT_EQ(r.squared_error, r.history.back());
-  // Above the budget (1152 vertices, 8 poses, 4 handles: 3.6e9 multiply-adds per step) no step runs.
+  // Above the budget (1152 vertices, 8 poses, 7 handles: 3.1e9 multiply-adds per step) no step runs.
   const SyntheticAnimation large = noisy_tube(2e-3);
-  EXPECT_GT(detail::newton_work(large.animation.num_vertices(), 4, 3 * large.animation.num_poses()), 2e9);
+  EXPECT_GT(detail::newton_work(large.animation.num_vertices(), 7, 3 * large.animation.num_poses()), 2e9);
   const VertexTransformsResult lt = estimate_vertex_transforms(large.animation);
-  EXPECT_EQ(fit_closest_flat(large.animation, lt.transforms, lt.errors, 4, o).newton_steps, 0);
+  EXPECT_EQ(fit_closest_flat(large.animation, lt.transforms, lt.errors, 7, o).newton_steps, 0);
+}
+
+// With few handles and more rows (H − 1 < R − H + 1) the normal matrix is summed from each vertex's affine directions
+// (I ⊗ Σ k_ik_iᵀ less their rank updates) instead of its spare equations: the steps must converge the same way.
+TEST(ClosestFlat, GaussNewtonStepsFinishAnExactRigOfFewHandlesAndManyRows) {
+  SyntheticOptions so;
+  so.handles = 3;
+  so.poses = 8;  // 24 rows: 2 affine directions per vertex, 22 spare equations
+  so.affine = 0.1;
+  so.rings = 20;
+  so.segments = 12;
+  so.seed = 3;
+  const Animation a = make_synthetic_animation(so).animation;
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  ClosestFlatOptions o;
+  o.start_fraction = 0.25;  // one PCA start, no extra ones
+  o.max_iterations = 1;
+  const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 3, o);
+  const auto e_rms = [&](double squared) {
+    return e_rms_from_squared_error(squared, a.num_vertices(), 8, bounding_box_diagonal(a.rest));
+  };
+  ASSERT_EQ(r.iterations, 1);
+  EXPECT_GT(e_rms(r.history[0]), 1e-3);  // where the iteration stopped
+  ASSERT_GT(r.newton_steps, 0);
+  EXPECT_LT(e_rms(r.squared_error), 1e-5);
 }
 
 TEST(ClosestFlat, TheAuthorsWeightedEnergyNeverIncreases) {
@@ -350,7 +376,18 @@ TEST(ClosestFlat, RigidStartsAddThePcaStartsWhereTheTrajectoriesMayBeAnExactRig)
   const Eigen::VectorXd no_errors;
   SyntheticCharacterOptions co;
   co.poses = 20;  // 60 rows, more than the 24 of 6 bones
+  // On a small problem the start from a rigid refinement of the clusters is exact already: no PCA start, no Step 1.
+  const Animation small = make_synthetic_character(co).animation;
+  const ClosestFlatResult refined = fit_closest_flat(small, none, no_errors, 6, o);
+  EXPECT_FALSE(refined.needs_vertex_transforms);
+  EXPECT_EQ(refined.start, "refined_clusters");
+  EXPECT_LT(
+      e_rms_from_squared_error(refined.squared_error, small.num_vertices(), 20, bounding_box_diagonal(small.rest)),
+      1e-3);
+  // Above that size (N·3P·H > 2e6: 7200 vertices) the PCA starts run.
+  co.rings_per_bone = 100;
   const Animation character = make_synthetic_character(co).animation;
+  ASSERT_GT(character.num_vertices() * 60.0 * 6, 2e6);
   EXPECT_FALSE(rigid_starts_need_pca(6, 20));
   const ClosestFlatResult asked = fit_closest_flat(character, none, no_errors, 6, o);
   EXPECT_TRUE(asked.needs_vertex_transforms);

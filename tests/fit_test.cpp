@@ -98,9 +98,11 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
   expect_valid_weights(single.rig.weights);
   EXPECT_EQ(single.start, "pca");
   // Where the trajectories may be an exact rig's (a character's joints: fewer dimensions than 4H), Step 2 asks for
-  // the transforms for its PCA starts, and Step 1 runs after all.
+  // the transforms for its PCA starts, and Step 1 runs after all. (A character of 7200 vertices: on one of 576, too
+  // small a problem, Step 2's start from a rigid refinement is exact first and no PCA start runs.)
   SyntheticCharacterOptions co;
   co.poses = 20;
+  co.rings_per_bone = 100;
   std::vector<std::string> character;
   FitOptions fo;
   fo.handles = 6;
@@ -558,8 +560,29 @@ TEST(ExactRig, FourPiecesWithFourPoses) {
     dense += exact_fit_error(a, 9) < 1e-3;
     rigid += exact_fit_error(a, 9, true) < 1e-3;
   }
-  EXPECT_GE(dense, 3);  // (4 measured with GCC; one to spare for other compilers' rounding)
-  EXPECT_GE(rigid, 3);
+  EXPECT_GE(dense, 4);  // (5 measured with GCC, 4 before Step 2's extra starts; one to spare for other compilers)
+  EXPECT_GE(rigid, 4);  // (5 measured, 4 before)
+}
+
+// Small exact rigs that Step 2's extra starts (ClosestFlatOptions::no_extra_starts) recover: 8-bone tubes of 288
+// vertices, bent up to 1.5 rad, with 10 and with 4 poses. Without them Step 2 went from its best start to a flat far
+// from exact (dense E_RMS 0.79–3.98 on 5 of these 16).
+TEST(ExactRig, EightBoneTubesWithFewPosesAndStepTwosExtraStarts) {
+  int dense = 0, dense_without = 0, rigid = 0;
+  for (int poses : {10, 4})
+    for (unsigned seed = 1; seed <= 8; ++seed) {
+      const Animation a = rigid_tube(8, poses, seed + 40, 18, 1.5, 0.05).animation;
+      ASSERT_LE(a.num_vertices() * 3.0 * poses * 8, 2e6);  // a small problem
+      dense += exact_fit_error(a, 8) < 1e-3;
+      rigid += exact_fit_error(a, 8, true) < 1e-3;
+      FitOptions fo;
+      fo.handles = 8;
+      fo.closest_flat.no_extra_starts = true;
+      dense_without += fit(a, fo).metrics.e_rms < 1e-3;
+    }
+  EXPECT_GE(dense, 14);  // (15 of 16 measured, 11 without the extra starts; 15 rigid)
+  EXPECT_GE(rigid, 14);
+  EXPECT_GE(dense, dense_without + 2);
 }
 
 // The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user
@@ -731,5 +754,3 @@ TEST(ExactRig, DenseWeightsOnAShortTube) {
     EXPECT_LT(exact_fit_error(a, 6, true), 1e-3) << "seed " << seed << ", rigid";
   }
 }
-
-

@@ -186,7 +186,7 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
     EXPECT_EQ(place[std::string(info.name)].get<std::remove_cvref_t<decltype(*value)>>(), *value) << info.name;
     ++checked;
   });
-  EXPECT_EQ(checked, 32);
+  EXPECT_EQ(checked, 33);
   EXPECT_EQ(report["parameters"]["refine"]["smooth"], 2.5);
   EXPECT_EQ(report["metrics"]["e_rms"], r.metrics.e_rms);
   EXPECT_EQ(report["inputs"]["vertices"], a.num_vertices());
@@ -195,7 +195,8 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
   EXPECT_EQ(report["closest_flat"]["rows"], r.flat_rows);
   EXPECT_EQ(report["closest_flat"]["rows"], 3 * a.num_poses());  // too few poses for reduced rows
   EXPECT_EQ(report["closest_flat"]["left_out_e_rms"], 0.0);
-  EXPECT_TRUE(r.start == "pca" || r.start == "rigid_clusters" || r.start == "blend") << r.start;
+  EXPECT_TRUE(r.start == "pca" || r.start == "rigid_clusters" || r.start == "refined_clusters" || r.start == "blend")
+      << r.start;
   EXPECT_EQ(report["command_line"], "hyperskin fit ...");
   EXPECT_EQ(report["parameters"]["closest_flat"]["rigid_starts"], false);
   EXPECT_EQ(nlohmann::json::parse(io::metrics_json(r.metrics, r.rig, a.num_vertices(), 5))["kg_error"],

@@ -72,6 +72,11 @@ struct ClosestFlatOptions {
   /// shorter. No effect without a coarse level. (Not for dense fits: their error falls with the iterations on all
   /// vertices, horse-gallop H=30 0.098 → 0.0933.)
   bool coarse_only = false;
+  /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get two more chances in the automatic
+  /// choice (fit_closest_flat): a start from a short rigid refinement of the rigid clusters, and the iterations from
+  /// the runner-up start as well. This turns both off. (fit() turns it on for a second fit where that start won and
+  /// the rig is not exact, and keeps the better rig.)
+  bool no_extra_starts = false;
 };
 
 /// The declarations of ClosestFlatOptions (options.h).
@@ -104,6 +109,9 @@ inline constexpr std::array kClosestFlatOptions = {
     declare("flat_coarse_only", &ClosestFlatOptions::coarse_only, OptionGroup::solver, any_value(),
             "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; always "
             "with --rigid"),
+    declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
+            "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from a short rigid "
+            "refinement of the rigid clusters and no iterations from the runner-up start (faster, less robust)"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
@@ -120,7 +128,8 @@ struct ClosestFlatResult {
   int newton_steps = 0;
   double start_fraction = 0;  ///< the start fraction used (0 unless a PCA start won)
   /// The start that won: "pca" (of Step 1's transforms), "rigid_clusters" (rigid motions of clusters of the
-  /// trajectories) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
+  /// trajectories), "refined_clusters" (a short rigid refinement from those clusters: small problems only, see
+  /// fit_closest_flat) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
   std::string start;
   /// Where the trajectories show fewer bones B than handles (an exact skin of B bones spans 4B of their dimensions;
   /// detail::blend_coordinates) and the flat of B affine handles found from them fits every vertex to E_RMS below
@@ -160,9 +169,12 @@ std::vector<int> innermost_coarse_vertices(int num_vertices, int num_poses, int 
 inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >= 3 * poses; }
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration. On small problems
-/// (N·(R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the iterations
-/// leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 % of the
-/// energy: with few spare equations per vertex the iterations crawl there.
+/// (N·min(H − 1, R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the
+/// iterations leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 %
+/// of the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and
+/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries a start from 30 passes of
+/// the rigid refinement from the rigid clusters, and where the iterations from the best start end above E_RMS 1e-3,
+/// they run from the runner-up start too and the lower energy is kept.
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()

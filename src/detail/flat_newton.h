@@ -17,9 +17,10 @@
 
 namespace hyperskin::detail {
 
-/// The multiply-adds of one step's normal matrix: N·(R − H + 1)·(4H·R)², the spare equations of every vertex times
-/// the unknowns squared. Real animations are far above any budget for it (cat-poses H=25: 1.6e11; horse-gallop H=30:
-/// 2.9e14), small exact rigs with few poses below (4 pieces, 9 bones, 4 poses, 864 vertices: 6.4e8).
+/// The multiply-adds of one step's normal matrix: N·min(H − 1, R − H + 1)·(4H·R)², every vertex's affine directions
+/// or its spare equations, whichever are fewer, times the unknowns squared. Real animations are far above any budget
+/// for it (cat-poses H=25: 1.6e11; horse-gallop H=30: 7.3e13), small exact rigs with few poses below (4 pieces,
+/// 9 bones, 4 poses, 864 vertices: 6.4e8).
 double newton_work(int vertices, int handles, int rows);
 
 /// Steps from s (an unweighted state of `solver`), at most `max_steps`, until one lowers the energy by less than a
