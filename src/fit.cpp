@@ -327,8 +327,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   result.metrics = compare_to_rig(animation.rest, animation.poses, result.rig);
   // Step 2's start from a rigid refinement of the clusters (small problems only) can win its trial and still lead to
   // a worse rig than the others: where it won and the rig is not exact, the fit without it runs too, and the better
-  // rig is kept. (Random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3: 2 of 669 rigid fits were exact
-  // only without it, 11 only with it.)
+  // rig is kept. (Random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3: without this refit one `--rigid`
+  // and two `--rigid -K 4` fits that had been exact missed; with it none.)
   if (!stop && !result.stopped_early && result.start == "refined_clusters" && result.metrics.e_rms > kExactERms &&
       !options.closest_flat.no_extra_starts) {
     relay(Progress{"closest_flat",

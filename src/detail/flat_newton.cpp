@@ -12,7 +12,7 @@ namespace {
 /// JᵀJ = Σ_i P_i ⊗ k_ik_iᵀ (4H·R square; entry (r·4H + q, s·4H + q') for rows r, s and stacked indices q, q'), from
 /// every vertex's orthonormal basis [A_i C_i] of R^R: A_i spans its affine directions (rank ≤ H − 1), C_i their
 /// complement, P_i = C_iC_iᵀ = I − A_iA_iᵀ. Summed as symmetric rank updates per block of vertices with the columns
-/// C_i(:, t) ⊗ k_i where C_i is the narrower (R − H + 1 < H − 1), else as I ⊗ Σ_i k_ik_iᵀ less the updates with the
+/// C_i(:, t) ⊗ k_i where C_i is no wider (R − H + 1 ≤ H − 1), else as I ⊗ Σ_i k_ik_iᵀ less the updates with the
 /// columns A_i(:, t) ⊗ k_i: each vertex costs min(H − 1, R − H + 1) updates (newton_work).
 Eigen::MatrixXd normal_matrix(const FlatSolver& solver, const FlatSolver::State& s, const Eigen::MatrixXd& x) {
   const Eigen::MatrixXd& vbar = solver.vbar();
