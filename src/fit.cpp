@@ -331,10 +331,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   // and two `--rigid -K 4` fits that had been exact missed; with it none.)
   if (!stop && !result.stopped_early && result.start == "refined_clusters" && result.metrics.e_rms > kExactERms &&
       !options.closest_flat.no_extra_starts) {
-    relay(Progress{"closest_flat",
-                   "E_RMS " + short_number(result.metrics.e_rms) +
-                       " from the start from a rigid refinement: fitting again without the extra starts",
-                   0, result.metrics.e_rms, 0.0, true});
+    relay(Progress{"closest_flat", "not exact from the refined start: fitting again without the extra starts", 0,
+                   result.metrics.e_rms, 0.0, true});
     FitOptions plain = given;
     plain.closest_flat.no_extra_starts = true;
     FitResult other = fit_animation(animation, plain, progress, retry_exact);

@@ -118,6 +118,34 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
   EXPECT_LT(c.metrics.e_rms, 1e-3);
 }
 
+// Step 2's start from a rigid refinement (small problems) can win and still lead to a worse rig: where it won and the
+// rig is not exact, fit() fits again without the extra starts and keeps the better rig. Here (4 poses, 4 bones, at
+// most 2 influences: no exact rig) the refined start wins; the result is the better of the two fits.
+TEST(Fit, ARigThatIsNotExactFromTheRefinedStartIsFittedAgainWithoutTheExtraStarts) {
+  SyntheticOptions so;
+  so.handles = 4;
+  so.poses = 4;
+  so.rings = 24;
+  so.segments = 12;
+  const Animation a = make_synthetic_animation(so).animation;
+  FitOptions fo;
+  fo.handles = 4;
+  fo.refine.rigid = true;
+  fo.refine.max_influences = 2;
+  double first = -1;
+  int refits = 0;
+  const FitResult r = fit(a, fo, [&](const Progress& p) {
+    if (p.message.find("fitting again without the extra starts") != std::string::npos) ++refits, first = p.error;
+    return true;
+  });
+  ASSERT_EQ(refits, 1);
+  EXPECT_GT(first, 1e-3);
+  fo.closest_flat.no_extra_starts = true;
+  const FitResult plain = fit(a, fo);
+  EXPECT_EQ(r.metrics.e_rms, std::min(first, plain.metrics.e_rms));
+  expect_valid_weights(r.rig.weights);
+}
+
 TEST(Fit, ResultDoesNotDependOnUnits) {
   SyntheticOptions so;
   so.handles = 3;
