@@ -38,11 +38,14 @@ Eigen::MatrixXd normal_matrix(const FlatSolver& solver, const FlatSolver::State&
         Eigen::MatrixXd points(H, R), directions(R, H - 1), columns(size, kChunk * R), ks(m, e - b);
         Eigen::VectorXd k(m);
         int used = 0;
+        // (Not with no columns: Eigen's blocking heuristic divides by the depth. A vertex whose handles all predict
+        // the same point has no affine directions, so a block can have none.)
+        auto flush = [&] {
+          if (used > 0) out.updates.selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
+          used = 0;
+        };
         for (int i = b; i < e; ++i) {
-          if (used + R > columns.cols()) {
-            out.updates.selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
-            used = 0;
-          }
+          if (used + R > columns.cols()) flush();
           for (int a = 0; a < 4; ++a) k.segment(a * H, H) = vbar(a, i) * s.coords.col(i);
           ks.col(i - b) = k;
           // Row j of `points`: handle j's prediction at v̄_i; the affine directions are the differences from the
@@ -57,8 +60,8 @@ Eigen::MatrixXd normal_matrix(const FlatSolver& solver, const FlatSolver::State&
           for (int t = first; t < last; ++t, ++used)
             for (int r = 0; r < R; ++r) columns.col(used).segment(r * m, m) = q(r, t) * k;
         }
-        out.updates.selfadjointView<Eigen::Lower>().rankUpdate(columns.leftCols(used));
-        if (!complement) out.kk.selfadjointView<Eigen::Lower>().rankUpdate(ks);
+        flush();
+        if (!complement && e > b) out.kk.selfadjointView<Eigen::Lower>().rankUpdate(ks);
       });
   if (complement) return std::move(sums.updates);
   Eigen::MatrixXd normal = -sums.updates;
