@@ -146,6 +146,27 @@ TEST(ClosestFlat, GaussNewtonStepsFinishAnExactRigOfFewHandlesAndManyRows) {
   EXPECT_LT(e_rms(r.squared_error), 1e-5);
 }
 
+// A flat whose handles all coincide leaves every vertex without affine directions: with few handles and many rows the
+// normal matrix then has no rank updates at all (fuzz_fit's found_gauss_newton_no_affine_directions.bin: a rank
+// update with no columns divided by zero inside Eigen). The steps must take it and never make the energy worse.
+TEST(ClosestFlat, GaussNewtonStepsTakeAFlatWhoseHandlesCoincide) {
+  SyntheticOptions so;
+  so.handles = 3;
+  so.poses = 8;
+  so.rings = 6;
+  so.segments = 6;
+  const Animation a = make_synthetic_animation(so).animation;
+  const detail::FlatSolver solver(a, 3);
+  Eigen::MatrixXd flat = Eigen::MatrixXd::Zero(12 * 8, 3);
+  for (int p = 0; p < 8; ++p)
+    for (int j = 0; j < 3; ++j) set_transform_at(flat, p, j, Eigen::Matrix3d::Identity());
+  const detail::FlatSolver::State start = solver.evaluate(solver.to_rows(flat), false);
+  ASSERT_TRUE(std::isfinite(start.error));
+  const detail::FlatSolver::State end = detail::newton_steps(solver, start, 3, 0.01, 0.0, {});
+  EXPECT_TRUE(end.flat.allFinite());
+  EXPECT_LE(end.error, start.error);
+}
+
 TEST(ClosestFlat, TheAuthorsWeightedEnergyNeverIncreases) {
   // With ssv weighting the alternation minimises Σ ω_i f_i / Σ ω_i; the plain error it reports is the best seen.
   const SyntheticAnimation s = noisy_tube(2e-3);
