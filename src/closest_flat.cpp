@@ -375,8 +375,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         refine.rigid = true;
         refine.max_iterations = kRefinedPasses;
         refine.cluster_rounds = kClusterRounds;
-        const RigidClusters given{label, motions, kClusterRounds};
-        Eigen::MatrixXd flat = refine_rig(animation, clustered, refine, {}, &given).rig.transforms;
+        // (`small` implies all N vertices, so result.rigid_clusters holds this k-means, for the refinement to take over.)
+        Eigen::MatrixXd flat = refine_rig(animation, clustered, refine, {}, &result.rigid_clusters).rig.transforms;
         FlatSolver::normalize(flat);
         if (flat.allFinite())
           try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "refined_clusters",
