@@ -79,6 +79,7 @@ add_library(hyperskin_core
   src/detail/clp_row_lp.cpp
   src/detail/joint_polish.cpp
   src/detail/refiner.cpp
+  src/detail/rig_newton.cpp
   src/detail/simplex_qp.cpp
   src/detail/mesh_graph.cpp
   src/detail/rigid_clustering.cpp

@@ -234,6 +234,7 @@ void exact_rigs_table(int count, unsigned seed) {
   };
   std::map<std::string, Tally> tally;
   std::vector<std::string> misses;
+  std::vector<std::pair<double, std::string>> times;  // seconds of each fit, and which
   for (int t = 0; t < count; ++t) {
     std::mt19937 rng(seed * 1000 + static_cast<unsigned>(t));
     const ExactRig e = random_exact_rig(rng);
@@ -255,10 +256,13 @@ void exact_rigs_table(int count, unsigned seed) {
       o.refine.rigid = m.rigid;
       o.refine.max_influences = m.k;
       double e_rms = std::numeric_limits<double>::infinity();
+      const auto started = std::chrono::steady_clock::now();
       try {
         e_rms = hyperskin::fit(e.animation, o).metrics.e_rms;
       } catch (const std::exception&) {  // (counts as a miss)
       }
+      times.emplace_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(),
+                         "#" + std::to_string(t) + " " + m.name);
       const bool missed = !(e_rms < 1e-3);
       Tally& c = tally[m.name];
       ++c.fits, c.missed += missed;
@@ -276,6 +280,13 @@ void exact_rigs_table(int count, unsigned seed) {
   std::printf("\n%d random exact rigs from seed %u (%d thread(s)); the fits above E_RMS 1e-3:\n", count, seed,
               omp_get_max_threads());
   for (const std::string& m : misses) std::printf("%s\n", m.c_str());
+  double total = 0;
+  for (const auto& [seconds, name] : times) total += seconds;
+  std::sort(times.rbegin(), times.rend());
+  std::printf("\nThe %zu fits took %.1f s; the slowest:", times.size(), total);
+  for (size_t k = 0; k < std::min<size_t>(5, times.size()); ++k)
+    std::printf("%s %s %.2f s", k ? "," : "", times[k].second.c_str(), times[k].first);
+  std::printf("\n");
 }
 
 }  // namespace

@@ -268,11 +268,13 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
     result.refine_iterations = refined.iterations;
     for (double h : refined.history) result.refine_history.push_back(e_rms(h));
     for (double h : refined.placement_history) result.refine_placement_history.push_back(e_rms(h));
+    for (double h : refined.newton_history) result.refine_newton_history.push_back(e_rms(h));
     // The refinement's last objective is the refined rig's squared error when it has no smoothness term (a pass
     // over the animation saved: 0.6 s at 200 000 vertices, 100 poses, 40 handles).
     const double refined_e_rms = refine.smoothness > 0 || refined.history.empty()
                                      ? compare_to_rig(unit.rest, unit.poses, refined.rig).e_rms
-                                     : e_rms(refined.history.back());
+                                     : e_rms(refined.newton_history.empty() ? refined.history.back()
+                                                                            : refined.newton_history.back());
     // The plain refinement cannot make the error worse; guard against rounding all the same.
     const bool unconstrained = !refine.rigid && refine.max_influences == 0 && refine.smoothness == 0;
     if (!unconstrained || refined_e_rms <= result.unrefined_metrics.e_rms) {
@@ -281,8 +283,13 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
     } else if (refine.solve_rest) {
       result.rig.rest = unit.rest;  // the rest positions it was fitted with: a rig of solve_rest carries its own
     }
-    relay(Progress{"refine", "rig refined: " + std::to_string(refined.iterations) + (refined.iterations == 1 ? " pass" : " passes"), refined.iterations,
-                   refined_e_rms, result.seconds_refine, true});
+    const int steps = static_cast<int>(refined.newton_history.size());
+    relay(Progress{"refine",
+                   "rig refined: " + std::to_string(refined.iterations) +
+                       (refined.iterations == 1 ? " pass" : " passes") +
+                       (steps > 0 ? " and " + std::to_string(steps) + " Gauss-Newton step" + (steps == 1 ? "" : "s")
+                                  : ""),
+                   refined.iterations, refined_e_rms, result.seconds_refine, true});
   }
   // A rigid or sparse rig far from a flat that is near an exact rig (retry_with_fewer_handles), with fewer than 3P + 1
   // handles (those fit any animation exactly, so their flat says nothing). Not for dense fits: their rig is as close

@@ -13,7 +13,11 @@
 #include <numeric>
 #include <tuple>
 
+#include "exact_rigs.h"
+
 using namespace hyperskin;
+using hyperskin::test::rigid_tube;
+using hyperskin::test::side_by_side;
 
 namespace {
 
@@ -119,17 +123,17 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
 }
 
 // Step 2's start from a rigid refinement (small problems) can win and still lead to a worse rig: where it won and the
-// rig is not exact, fit() fits again without the extra starts and keeps the better rig. Here (4 poses, 4 bones, at
+// rig is not exact, fit() fits again without the extra starts and keeps the better rig. Here (4 poses, 6 bones, at
 // most 2 influences: no exact rig) the refined start wins; the result is the better of the two fits.
 TEST(Fit, ARigThatIsNotExactFromTheRefinedStartIsFittedAgainWithoutTheExtraStarts) {
   SyntheticOptions so;
-  so.handles = 4;
+  so.handles = 6;
   so.poses = 4;
   so.rings = 24;
   so.segments = 12;
   const Animation a = make_synthetic_animation(so).animation;
   FitOptions fo;
-  fo.handles = 4;
+  fo.handles = 6;
   fo.refine.rigid = true;
   fo.refine.max_influences = 2;
   double first = -1;
@@ -396,44 +400,6 @@ TEST_F(DegenerateFit, VeryManyHandlesForASmallMesh) {
 // with the true bone count and the default options, must come back to E_RMS < 1e-3.
 namespace {
 
-SyntheticAnimation rigid_tube(int handles, int poses, unsigned seed, int rings, double max_angle = 0.6,
-                              double cutoff = 0.0) {
-  SyntheticOptions so;
-  so.handles = handles;
-  so.poses = poses;
-  so.rings = rings;
-  so.segments = 16;
-  so.affine = 0.0;
-  so.seed = seed;
-  so.max_angle = max_angle;
-  so.weight_cutoff = cutoff;
-  return make_synthetic_animation(so);
-}
-
-/// The pieces side by side along y (3 tube radii apart), each with its own bones: one mesh of several components.
-Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
-  Animation all;
-  const int P = parts[0].animation.num_poses();
-  int n = 0, f = 0;
-  for (const SyntheticAnimation& s : parts) n += s.animation.num_vertices(), f += static_cast<int>(s.animation.faces.rows());
-  all.rest.resize(n, 3);
-  all.faces.resize(f, 3);
-  all.poses.resize(3 * P, n);
-  int at = 0, face_at = 0;
-  for (size_t k = 0; k < parts.size(); ++k) {
-    const Animation& a = parts[k].animation;
-    const int m = a.num_vertices(), g = static_cast<int>(a.faces.rows());
-    all.rest.middleRows(at, m) = a.rest;
-    all.rest.middleRows(at, m).col(1).array() += 3.0 * static_cast<double>(k);
-    all.faces.middleRows(face_at, g) = a.faces.array() + at;
-    all.poses.middleCols(at, m) = a.poses;
-    for (int p = 0; p < P; ++p) all.poses.block(3 * p + 1, at, 1, m).array() += 3.0 * static_cast<double>(k);
-    at += m;
-    face_at += g;
-  }
-  return all;
-}
-
 double exact_fit_error(const Animation& a, int handles, bool rigid = false, int max_influences = 0) {
   FitOptions fo;
   fo.handles = handles;
@@ -647,10 +613,13 @@ TEST(ExactRig, MoreHandlesThanBones) {
 // 0, 1, 3 handles more) 33 missed before and 3 after (one 3-pose rig of 6 bones, whose flat of 6 handles stalls at
 // 0.55).
 TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
-  auto run = [](const Animation& a, int handles, bool rigid) {
+  // (Without the refinement's Gauss–Newton steps: with them these rigid fits are exact without the retry, as checked
+  // at the end. Here the retry is what is tested.)
+  auto run = [](const Animation& a, int handles, bool rigid, int newton_steps = 0) {
     FitOptions fo;
     fo.handles = handles;
     fo.refine.rigid = rigid;
+    fo.refine.newton_steps = newton_steps;
     FitResult r = fit(a, fo);
     expect_valid_weights(r.rig.weights);
     EXPECT_EQ(r.rig.weights.cols(), handles);
@@ -673,6 +642,7 @@ TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
                              std::to_string(seed) + ", " + std::to_string(handles) + " handles";
     const FitResult rigid = run(a, handles, true);
     EXPECT_LT(rigid.metrics.e_rms, 1e-3) << name << ", rigid";
+    EXPECT_LT(run(a, handles, true, 30).metrics.e_rms, 1e-3) << name << ", rigid, with the Gauss-Newton steps";
     // Whether the fit of H handles missed depends on rounding (the clang build's fit of 12 poses was exact without
     // the retry); where it retried, with the bones (or one more), and the handles past them unused copies.
     const int kept = rigid.exact_handles;
@@ -682,7 +652,8 @@ TEST(ExactRig, MoreHandlesThanBonesWithFewPoses) {
     EXPECT_TRUE(says(rigid, kept)) << name;
     EXPECT_EQ(rigid.rig.weights.rightCols(handles - kept).cwiseAbs().maxCoeff(), 0.0) << name;
   }
-  EXPECT_GE(retried, 4);  // (all 6 with GCC)
+  // (GCC: all 6 before Step 2's refined start took the Gauss–Newton steps, 2 since: the others are exact without it.)
+  EXPECT_GE(retried, 1);
   // Dense fits are not retried (their rig is as close as their flat: within 3e-3 on these rigs).
   const FitResult dense = run(rigid_tube(4, 4, 602, 24).animation, 6, false);
   EXPECT_LT(dense.metrics.e_rms, 1e-2);
@@ -784,4 +755,30 @@ TEST(ExactRig, DenseWeightsOnAShortTube) {
     EXPECT_LT(exact_fit_error(a, 6), 1e-3) << "seed " << seed;
     EXPECT_LT(exact_fit_error(a, 6, true), 1e-3) << "seed " << seed << ", rigid";
   }
+}
+
+// The refinement's Gauss–Newton steps (RefineOptions::newton_steps) on exact rigs of 4 separate pieces (9 bones) with
+// 4 poses, bent up to 1.5 rad: without them the passes crawl (seeds 1–12, GCC: 10 of 24 rigid fits, with and without
+// K = 4, ended at E_RMS 0.044–0.50), with them all 24 end below 2e-6. Seed 3 also made Clp's warm-started dual simplex
+// abort the process in Step 3 (ClpRowLp now starts from the slack basis).
+TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
+  int crawled = 0;
+  for (unsigned seed : {1u, 3u, 7u, 9u}) {
+    std::vector<SyntheticAnimation> parts;
+    const int bones[4] = {3, 2, 2, 2};
+    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 1.5, 0.05));
+    const Animation a = side_by_side(parts);
+    FitOptions fo;
+    fo.handles = 9;
+    fo.refine.rigid = true;
+    const FitResult with = fit(a, fo);
+    EXPECT_LT(with.metrics.e_rms, 1e-4) << "seed " << seed;
+    expect_valid_weights(with.rig.weights);
+    if (seed == 3) continue;
+    fo.refine.newton_steps = 0;
+    const FitResult without = fit(a, fo);
+    EXPECT_TRUE(without.refine_newton_history.empty());
+    crawled += without.metrics.e_rms > 1e-3;
+  }
+  EXPECT_GE(crawled, 2);
 }

@@ -17,11 +17,15 @@
 
 #include "detail/anderson.h"
 #include "detail/refiner.h"
+#include "detail/rig_newton.h"
 #include "detail/simplex_qp.h"
 #include "detail/skinning_systems.h"
+#include "exact_rigs.h"
 #include "test_util.h"
 
 using namespace hyperskin;
+using hyperskin::test::rigid_tube;
+using hyperskin::test::side_by_side;
 
 namespace {
 
@@ -596,4 +600,141 @@ TEST(Refine, WeightsStayOnTheSimplexWhenEveryPoseCollapsesToAPoint) {
   EXPECT_DOUBLE_EQ(r.rig.weights(0, 0), 1.0);
   EXPECT_DOUBLE_EQ(r.rig.weights(1, 0), 1.0);
   expect_rigid(r.rig);
+}
+
+// The Gauss–Newton system (detail/rig_newton.h) is the joint Gauss–Newton system of the motions and the weights with
+// the weights eliminated: checked against Jacobians by finite differences of the residual, through rig_newton_move
+// for the motions and along 1ᵀδw = 0 for each vertex's weights on its support (the last weight takes −Σ δw_k). With
+// 9 handles, the supports of 2 take the entry-by-entry elimination and those of 3 the rank updates.
+TEST(RigNewton, SystemIsTheJointSystemWithTheWeightsEliminated) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> gauss;
+  const int n = 9, H = 9, P = 2;
+  Eigen::MatrixXd vbar(4, n), poses(3 * P, n), coords = Eigen::MatrixXd::Zero(H, n);
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) vbar(c, i) = gauss(rng);
+    vbar(3, i) = 1;
+    for (int r = 0; r < 3 * P; ++r) poses(r, i) = gauss(rng);
+    // supports of 1, 2 and 3 handles
+    const int s = 1 + i % 3;
+    for (int k = 0; k < s; ++k) coords((i + k) % H, i) = 1.0 + k;
+    coords.col(i) /= coords.col(i).sum();
+  }
+  for (bool rigid : {true, false}) {
+    Eigen::MatrixXd transforms(12 * P, H);
+    for (int p = 0; p < P; ++p)
+      for (int j = 0; j < H; ++j) {
+        Eigen::Matrix<double, 3, 4> t;
+        t.setRandom();
+        if (rigid) t.leftCols<3>() = Eigen::Quaterniond::UnitRandom().toRotationMatrix();
+        set_transform_at(transforms, p, j, t);
+      }
+    const int u = detail::motion_unknowns(rigid), m = u * H * P;
+    auto residual = [&](const Eigen::MatrixXd& t, const Eigen::MatrixXd& w, int i) {
+      Eigen::VectorXd r = -poses.col(i);
+      for (int p = 0; p < P; ++p)
+        for (int j = 0; j < H; ++j) r.segment<3>(3 * p) += w(j, i) * transform_at(t, p, j) * vbar.col(i);
+      return r;
+    };
+    const detail::RigNewtonSystem system = detail::rig_newton_system(vbar, poses, coords, transforms, rigid);
+    Eigen::MatrixXd normal = Eigen::MatrixXd::Zero(m, m);
+    Eigen::VectorXd gradient = Eigen::VectorXd::Zero(m);
+    const double h = 1e-6;
+    for (int i = 0; i < n; ++i) {
+      Eigen::MatrixXd jt(3 * P, m);
+      for (int k = 0; k < m; ++k) {
+        const Eigen::VectorXd e = Eigen::VectorXd::Unit(m, k) * h;
+        jt.col(k) = (residual(detail::rig_newton_move(transforms, e, rigid), coords, i) -
+                     residual(detail::rig_newton_move(transforms, -e, rigid), coords, i)) / (2 * h);
+      }
+      std::vector<int> support;
+      for (int j = 0; j < H; ++j)
+        if (coords(j, i) > 0) support.push_back(j);
+      const int s = static_cast<int>(support.size());
+      const Eigen::VectorXd r = residual(transforms, coords, i);
+      Eigen::MatrixXd projected = jt;
+      Eigen::VectorXd projected_r = r;
+      if (s > 1) {
+        Eigen::MatrixXd jw(3 * P, s - 1);
+        for (int k = 0; k + 1 < s; ++k) {
+          Eigen::MatrixXd w = coords;
+          w(support[k], i) += h, w(support[s - 1], i) -= h;
+          jw.col(k) = (residual(transforms, w, i) - r) / h;  // (exact: linear in the weights)
+        }
+        // I − Jw (JwᵀJw)⁻¹ Jwᵀ applied to Jt and r
+        const Eigen::MatrixXd g = jw.transpose() * jw;
+        projected -= jw * g.ldlt().solve(jw.transpose() * jt);
+        projected_r -= jw * g.ldlt().solve(jw.transpose() * r);
+      }
+      normal += jt.transpose() * projected;
+      gradient += jt.transpose() * projected_r;
+    }
+    const double scale = normal.cwiseAbs().maxCoeff();
+    EXPECT_LT((system.normal - normal).cwiseAbs().maxCoeff(), 1e-6 * scale) << (rigid ? "rigid" : "affine");
+    EXPECT_LT((system.gradient - gradient).cwiseAbs().maxCoeff(), 1e-6 * scale) << (rigid ? "rigid" : "affine");
+    // Rigid moves keep rotations.
+    if (rigid) {
+      const Eigen::MatrixXd moved = detail::rig_newton_move(transforms, Eigen::VectorXd::Constant(m, 0.3), true);
+      for (int p = 0; p < P; ++p)
+        for (int j = 0; j < H; ++j) {
+          const Eigen::Matrix3d rot = transform_at(moved, p, j).leftCols<3>();
+          EXPECT_LT((rot.transpose() * rot - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+          EXPECT_NEAR(rot.determinant(), 1.0, 1e-12);
+        }
+    }
+  }
+}
+
+// The Gauss–Newton steps after the passes (RefineOptions::newton_steps), from Step 3's rig of exact rigs of 4
+// separate pieces (9 bones) with 4 poses, bent up to 1.5 rad, where the weights and the motions are strongly coupled:
+// the rigid passes crawl, the steps finish. The affine refinement's steps are only checked to lower the objective.
+TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
+  for (unsigned seed : {1u, 7u}) {
+    std::vector<SyntheticAnimation> parts;
+    const int bones[4] = {3, 2, 2, 2};
+    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 1.5, 0.05));
+    const Animation a = side_by_side(parts);
+    const Rig start = unrefined_rig(a, 9);
+    for (bool rigid : {true, false}) {
+      RefineOptions o;
+      o.rigid = rigid;
+      o.newton_steps = 0;
+      const RefineResult passes = refine_rig(a, start, o);
+      o.newton_steps = 30;
+      const RefineResult steps = refine_rig(a, start, o);
+      EXPECT_TRUE(passes.newton_history.empty());
+      EXPECT_EQ(steps.history, passes.history);  // the same passes first
+      if (rigid) expect_rigid(steps.rig);
+      expect_valid_weights(steps.rig.weights);
+      std::vector<double> objectives = {passes.history.back()};
+      objectives.insert(objectives.end(), steps.newton_history.begin(), steps.newton_history.end());
+      for (size_t k = 1; k < objectives.size(); ++k) EXPECT_LT(objectives[k], objectives[k - 1]) << "step " << k;
+      const double before = e_rms(a, passes.rig), after = e_rms(a, steps.rig);
+      EXPECT_LE(after, before * (1 + 1e-9));
+      std::printf("seed %u %s: %zu passes to E_RMS %.3g, then %zu steps to %.3g\n", seed, rigid ? "rigid" : "affine",
+                  passes.history.size() - 1, before, steps.newton_history.size(), after);
+      if (!rigid) continue;
+      EXPECT_GT(before, 1e-3) << "seed " << seed;
+      EXPECT_LT(after, 1e-5) << "seed " << seed;
+    }
+  }
+}
+
+// No Gauss–Newton steps where the system would be large: 6HP = 4800 motion unknowns (H = 20, 40 poses).
+TEST(Refine, NoGaussNewtonStepsWithManyMotionUnknowns) {
+  SyntheticOptions so;
+  so.handles = 6;
+  so.poses = 40;
+  so.rings = 12;
+  so.segments = 12;
+  so.noise = 1e-3;
+  const SyntheticAnimation s = make_synthetic_animation(so);
+  RefineOptions o;
+  o.rigid = true;
+  const RefineResult r = refine_rig(s.animation, unrefined_rig(s.animation, 20), o);
+  EXPECT_GT(r.rig.num_handles(), 0);
+  EXPECT_TRUE(r.newton_history.empty());
+  o.max_iterations = 5;  // with a smaller H the steps do run (noise: never exact)
+  const RefineResult few = refine_rig(s.animation, unrefined_rig(s.animation, 4), o);
+  EXPECT_FALSE(few.newton_history.empty());
 }

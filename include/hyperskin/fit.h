@@ -109,6 +109,8 @@ struct FitResult {
   std::vector<double> refine_history;
   /// The same for the passes that first placed the handles without the influence limit (with max_influences).
   std::vector<double> refine_placement_history;
+  /// The same after each Gauss–Newton step that followed the passes (RefineOptions::newton_steps; empty where none).
+  std::vector<double> refine_newton_history;
   /// With skeleton: the rigid rig's metrics before the skeleton's constraint (free bone lengths), each bone's joint
   /// drift (skeleton.h: find_skeleton; in the input's units), the passes run and their time.
   Metrics rigid_metrics;

@@ -59,6 +59,13 @@ struct RefineOptions {
   int cluster_rounds = 20;
   /// Re-estimate the rest positions too (the rig then carries its own rest positions, Rig::rest).
   bool solve_rest = false;
+  /// On small problems (N·3P·H ≤ 2·10⁶, at most 1200 motion unknowns: 6HP rigid, 12HP affine) where the passes end
+  /// short of an exact fit: at most this many Gauss–Newton steps on the transforms and the weights together
+  /// (detail/rig_newton.h; damped, each kept only where it lowers the objective; they stop when one gains less than
+  /// relative_tolerance, or three together less than 30 %). The passes alternate between the transforms and the
+  /// weights and crawl where the two are strongly coupled (few poses, several pieces). Not with smoothness or
+  /// solve_rest. 0 = none.
+  int newton_steps = 30;
 };
 
 /// The declarations of RefineOptions (options.h).
@@ -78,6 +85,9 @@ inline constexpr std::array kRefineOptions = {
             "Refinement with --rigid: rounds of k-means with rigid motions that place the handles first"),
     declare("solve_rest", &RefineOptions::solve_rest, OptionGroup::engine, any_value(),
             "Re-estimate the rest positions too; the rig then carries its own rest.npy (N x 3)"),
+    declare("refine_newton", &RefineOptions::newton_steps, OptionGroup::solver, closed(0, 1000),
+            "Refinement on small problems (N x 3P x H <= 2e6, at most 1200 transform unknowns): most Gauss-Newton "
+            "steps on the transforms and weights together after the passes, where the fit is not exact (0 = none)"),
 };
 constexpr const auto& declarations(std::type_identity<RefineOptions>) { return kRefineOptions; }
 static_assert(field_count<RefineOptions>() == kRefineOptions.size(), "every field of RefineOptions needs a declaration");
@@ -95,6 +105,8 @@ struct RefineResult {
   /// With max_influences: the objective after each pass that placed the handles without the limit, entry 0 their
   /// start. Empty otherwise.
   std::vector<double> placement_history;
+  /// The objective after each Gauss–Newton step that followed the passes (RefineOptions::newton_steps).
+  std::vector<double> newton_history;
   int iterations = 0;          ///< passes run
   bool stopped_early = false;  ///< the progress callback asked to stop
 };

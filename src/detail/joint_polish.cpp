@@ -71,6 +71,8 @@ int polish_jointly(Eigen::MatrixXd& x, const Eigen::MatrixXd& hom, int max_steps
     Eigen::MatrixXd delta = Eigen::MatrixXd::Zero(m, m);
     bool solved = false;
     for (int round = 0; round < 100; ++round) {
+      // (At most 20 iterations per row and column, as ClpRowLp: a degenerate LP can make the simplex cycle.)
+      lp.setMaximumIterations(20 * (lp.numberRows() + vars) + 100);
       lp.primal();
       if (lp.status() != 0) break;
       const double* sol = lp.primalColumnSolution();

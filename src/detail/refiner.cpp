@@ -471,6 +471,10 @@ void Refiner::weights(bool keep_supports) {
   if (std::isfinite(total) && total >= kKnownErrorFloor * target_norms_.sum()) known_error_ = total;
 }
 
+RigNewtonSystem Refiner::rig_newton_system(bool rigid) const {
+  return detail::rig_newton_system(vbar_, poses_, coords_, transforms_, rigid);
+}
+
 void Refiner::harden_weights() {
   known_error_ = -1;
   for (int i = 0; i < n_; ++i) {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "mesh_graph.h"
+#include "rig_newton.h"
 
 namespace hyperskin::detail {
 
@@ -85,6 +86,12 @@ class Refiner {
   /// to 1 (a vertex whose extrapolated weights vanish gets its weights in `after`). In place, so that trying an
   /// extrapolation costs no third copy of the state (each is 8·H·N bytes of weights).
   void extrapolate_past(const Refiner& after, double step);
+
+  /// The reduced Gauss–Newton system of a joint step on the transforms (rigid or affine) and the weights
+  /// (rig_newton.h) at the current state.
+  RigNewtonSystem rig_newton_system(bool rigid) const;
+  /// Its multiply-adds (rig_newton_work).
+  double rig_newton_work(bool rigid) const { return detail::rig_newton_work(coords_, P_, rigid); }
 
   void set_max_influences(int k) { options_.max_influences = k; }
   /// Replaces the transforms (12P by H), for a caller that solves them itself (skeleton.cpp).

@@ -109,7 +109,8 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
         {"e_rms_after", result.metrics.e_rms},
         {"solved_rest", rig.rest.size() > 0},
         {"objective_history", result.refine_history},
-        {"placement_objective_history", result.refine_placement_history}}},
+        {"placement_objective_history", result.refine_placement_history},
+        {"newton_objective_history", result.refine_newton_history}}},
       {"stopped_early", result.stopped_early},
       {"warnings", result.warnings},
       {"metrics", metrics_object(result.metrics, rig, n, P)}};

@@ -1,0 +1,51 @@
+#pragma once
+/// @file exact_rigs.h
+/// Animations that are exactly linear blend skinning with rigid bones, for the exact-rig tests (issue 17): tubes of
+/// synthetic.h with rigid bones, and several of them side by side as one mesh of separate pieces.
+
+#include <hyperskin/synthetic.h>
+
+#include <vector>
+
+namespace hyperskin::test {
+
+/// A tube of `handles` rigid bones (synthetic.h) with `rings` rings of 16 vertices.
+inline SyntheticAnimation rigid_tube(int handles, int poses, unsigned seed, int rings, double max_angle = 0.6,
+                                     double cutoff = 0.0) {
+  SyntheticOptions so;
+  so.handles = handles;
+  so.poses = poses;
+  so.rings = rings;
+  so.segments = 16;
+  so.affine = 0.0;
+  so.seed = seed;
+  so.max_angle = max_angle;
+  so.weight_cutoff = cutoff;
+  return make_synthetic_animation(so);
+}
+
+/// The pieces side by side along y (3 tube radii apart), each with its own bones: one mesh of several components.
+inline Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
+  Animation all;
+  const int P = parts[0].animation.num_poses();
+  int n = 0, f = 0;
+  for (const SyntheticAnimation& s : parts) n += s.animation.num_vertices(), f += static_cast<int>(s.animation.faces.rows());
+  all.rest.resize(n, 3);
+  all.faces.resize(f, 3);
+  all.poses.resize(3 * P, n);
+  int at = 0, face_at = 0;
+  for (size_t k = 0; k < parts.size(); ++k) {
+    const Animation& a = parts[k].animation;
+    const int m = a.num_vertices(), g = static_cast<int>(a.faces.rows());
+    all.rest.middleRows(at, m) = a.rest;
+    all.rest.middleRows(at, m).col(1).array() += 3.0 * static_cast<double>(k);
+    all.faces.middleRows(face_at, g) = a.faces.array() + at;
+    all.poses.middleCols(at, m) = a.poses;
+    for (int p = 0; p < P; ++p) all.poses.block(3 * p + 1, at, 1, m).array() += 3.0 * static_cast<double>(k);
+    at += m;
+    face_at += g;
+  }
+  return all;
+}
+
+}  // namespace hyperskin::test
