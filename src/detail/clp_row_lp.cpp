@@ -33,10 +33,9 @@ bool ClpRowLp::solve() {
   // From the slack basis every time, not warm from the last round's, and at most 20 iterations per row and column.
   // Warm, the dual simplex aborted the process on an assertion (dualTolerance_ < 1e10 in
   // ClpSimplex::checkBothSolutions; an exact rig of 4 pieces, 9 bones and 4 poses, ExactRig tests; either change
-  // alone avoids it there), and on a degenerate round (an exact
-  // rig's flat, most points on the facets) it cycled for a million iterations (8 s). A round that stops at the cap
-  // fails, as an infeasible one does, and the row keeps its place. Clp is the fallback of the dense row LPs
-  // (row_lp.h), so its rounds are few.
+  // alone avoids it there), and on a degenerate round (an exact rig's flat, most points on the facets) it cycled for
+  // a million iterations (8 s). A round that stops at the cap fails, as an infeasible one does, and the row keeps
+  // its place. Clp is the fallback of the dense row LPs (row_lp.h), so its rounds are few.
   lp_.allSlackBasis(true);
   lp_.setMaximumIterations(20 * (lp_.numberRows() + m_) + 100);
   lp_.dual();
