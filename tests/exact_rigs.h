@@ -29,7 +29,8 @@ inline Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
   Animation all;
   const int P = parts[0].animation.num_poses();
   int n = 0, f = 0;
-  for (const SyntheticAnimation& s : parts) n += s.animation.num_vertices(), f += static_cast<int>(s.animation.faces.rows());
+  for (const SyntheticAnimation& s : parts)
+    n += s.animation.num_vertices(), f += static_cast<int>(s.animation.faces.rows());
   all.rest.resize(n, 3);
   all.faces.resize(f, 3);
   all.poses.resize(3 * P, n);

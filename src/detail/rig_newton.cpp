@@ -38,7 +38,10 @@ RigNewtonSystem rig_newton_system(const Eigen::MatrixXd& vbar, const Eigen::Matr
     for (int j = 0; j < H; ++j) motion[p * H + j] = transform_at(transforms, p, j);
   // At most 8 partial sums (each is 8m² bytes), in a fixed order: the same result for any thread count.
   RigNewtonSystem sums = parallel_block_sum<RigNewtonSystem>(
-      n, std::max(kVertexBlock, (n + 7) / 8), [&] { return RigNewtonSystem{Eigen::MatrixXd::Zero(m, m), Eigen::VectorXd::Zero(m)}; },
+      n, std::max(kVertexBlock, (n + 7) / 8),
+      [&] {
+        return RigNewtonSystem{Eigen::MatrixXd::Zero(m, m), Eigen::VectorXd::Zero(m)};
+      },
       [&](int b, int e, RigNewtonSystem& out) {
         std::vector<int> support, index;
         // Per vertex: jt (3P by us) the residual's derivatives by the motions of its s handles, pose p in rows
