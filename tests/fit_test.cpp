@@ -123,31 +123,39 @@ TEST(Fit, RigidFitsRunStepOneOnlyWhereAStartNeedsIt) {
 }
 
 // Step 2's start from a rigid refinement (small problems) can win and still lead to a worse rig: where it won and the
-// rig is not exact, fit() fits again without the extra starts and keeps the better rig. Here (4 poses, 6 bones, at
-// most 2 influences: no exact rig) the refined start wins; the result is the better of the two fits.
+// rig is not exact, fit() fits again without the extra starts and keeps the better rig. Tubes of 6 to 8 bones with
+// 4 or 6 poses and at most 2 influences (no exact rig); which of them refit depends on rounding (GCC: all 6 below).
 TEST(Fit, ARigThatIsNotExactFromTheRefinedStartIsFittedAgainWithoutTheExtraStarts) {
-  SyntheticOptions so;
-  so.handles = 6;
-  so.poses = 4;
-  so.rings = 24;
-  so.segments = 12;
-  const Animation a = make_synthetic_animation(so).animation;
-  FitOptions fo;
-  fo.handles = 6;
-  fo.refine.rigid = true;
-  fo.refine.max_influences = 2;
-  double first = -1;
-  int refits = 0;
-  const FitResult r = fit(a, fo, [&](const Progress& p) {
-    if (p.message.find("fitting again without the extra starts") != std::string::npos) ++refits, first = p.error;
-    return true;
-  });
-  ASSERT_EQ(refits, 1);
-  EXPECT_GT(first, 1e-3);
-  fo.closest_flat.no_extra_starts = true;
-  const FitResult plain = fit(a, fo);
-  EXPECT_EQ(r.metrics.e_rms, std::min(first, plain.metrics.e_rms));
-  expect_valid_weights(r.rig.weights);
+  int refitted = 0;
+  for (const auto& [bones, poses, seed] : {std::tuple{6, 4, 1u}, std::tuple{6, 4, 3u}, std::tuple{6, 6, 1u},
+                                           std::tuple{7, 4, 3u}, std::tuple{8, 6, 2u}, std::tuple{8, 6, 3u}}) {
+    SyntheticOptions so;
+    so.handles = bones;
+    so.poses = poses;
+    so.rings = 24;
+    so.segments = 12;
+    so.seed = seed;
+    const Animation a = make_synthetic_animation(so).animation;
+    FitOptions fo;
+    fo.handles = bones;
+    fo.refine.rigid = true;
+    fo.refine.max_influences = 2;
+    double first = -1;
+    int refits = 0;
+    const FitResult r = fit(a, fo, [&](const Progress& p) {
+      if (p.message.find("fitting again without the extra starts") != std::string::npos) ++refits, first = p.error;
+      return true;
+    });
+    expect_valid_weights(r.rig.weights);
+    EXPECT_LE(refits, 1);
+    if (refits == 0) continue;
+    ++refitted;
+    EXPECT_GT(first, 1e-3);
+    fo.closest_flat.no_extra_starts = true;
+    const FitResult plain = fit(a, fo);
+    EXPECT_EQ(r.metrics.e_rms, std::min(first, plain.metrics.e_rms)) << bones << " bones, " << poses << " poses";
+  }
+  EXPECT_GE(refitted, 2);
 }
 
 TEST(Fit, ResultDoesNotDependOnUnits) {
