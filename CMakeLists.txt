@@ -73,6 +73,7 @@ add_library(hyperskin_core
   src/detail/flat_solver.cpp
   src/detail/flat_start.cpp
   src/detail/lbfgs.cpp
+  src/detail/levenberg_marquardt.cpp
   src/detail/anderson.cpp
   src/detail/row_lp.cpp
   src/detail/dense_lp.cpp

@@ -17,6 +17,7 @@
 #include "detail/lbfgs.h"
 #include "detail/rigid_clustering.h"
 #include "detail/sampling.h"
+#include "detail/small_problem.h"
 
 namespace hyperskin {
 namespace {
@@ -44,12 +45,11 @@ constexpr int kNewtonUnknowns = 1536;
 constexpr int kNewtonSteps = 100;
 constexpr double kNewtonGain = 0.01;
 
-/// Small problems (N·3P·H at most kSmallWork: a rigid refinement pass takes a few milliseconds there) where no start
-/// is exact get two more chances, as few-pose exact rigs of several pieces needed (`hyperskin_bench --exact-rigs`):
-/// a start from kRefinedPasses passes of the rigid refinement from the rigid clusters (refine_rig: blended weights,
-/// which the clusters' k-means lacks), and the main iteration from the runner-up start as well as from the best one,
-/// keeping the lower final energy (the few trial iterations had picked a start that ended far above another).
-constexpr double kSmallWork = 2e6;
+/// Small problems (detail::small_problem) where no start is exact get two more chances, as few-pose exact rigs of
+/// several pieces needed (`hyperskin_bench --exact-rigs`): a start from kRefinedPasses passes of the rigid refinement
+/// from the rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks), and the main iteration
+/// from the runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations
+/// had picked a start that ended far above another).
 constexpr int kRefinedPasses = 30;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
@@ -253,8 +253,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   const bool weighted = options.weight_by_min_singular;
 
   // The start: from a coarse level, or the best of the PCA starts. On small problems the runner-up is kept too.
-  const bool small = !options.no_extra_starts && !reduction && picked.empty() &&
-                     static_cast<double>(n) * 3 * P * handles <= kSmallWork;
+  const bool small = !options.no_extra_starts && !reduction && picked.empty() && detail::small_problem(n, P, handles);
   std::optional<Start> second;  // (only where small)
   auto coarse_start = [&]() -> Start {
     // Converge on a spread subset of the vertices first (the flat depends on the shape of the whole cloud of

@@ -8,10 +8,13 @@
 #include <chrono>
 #include <cmath>
 #include <memory>
+#include <vector>
 
 #include "detail/anderson.h"
+#include "detail/levenberg_marquardt.h"
 #include "detail/refiner.h"
 #include "detail/skinning_systems.h"
+#include "detail/small_problem.h"
 
 namespace hyperskin {
 
@@ -26,10 +29,10 @@ constexpr int kPlacementShare = 4;
 constexpr int kFirstSelections = 5, kSelectionPeriod = 3;
 /// Differences that the Anderson-accelerated passes keep.
 constexpr int kAndersonMemory = 3;
-/// The small problems that get Gauss–Newton steps after the passes (RefineOptions::newton_steps): N·3P·H (as Step 2's
-/// extra starts), the motion unknowns 6HP (the dense system's size) and one system's multiply-adds
-/// (detail::rig_newton_work).
-constexpr double kNewtonSize = 2e6, kNewtonWork = 2e9;
+/// The Gauss–Newton steps after the passes (RefineOptions::newton_steps) run on small problems (detail::small_problem)
+/// with at most kNewtonUnknowns motion unknowns (6HP rigid, 12HP affine: the dense system's size) and at most
+/// kNewtonWork multiply-adds per system (detail::rig_newton_work).
+constexpr double kNewtonWork = 2e9;
 constexpr int kNewtonUnknowns = 1200;
 /// The Gauss–Newton steps stop once the objective falls by less than 30 % over 3 steps (it is the squared error).
 constexpr int kNewtonWindow = 3;
@@ -276,45 +279,30 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
   // Gauss–Newton steps where the passes crawl (RefineOptions::newton_steps), with Levenberg–Marquardt damping.
   const bool rigid = options.rigid;
   const bool newton = options.newton_steps > 0 && options.smoothness == 0 && !options.solve_rest &&
-                      static_cast<double>(n) * 3 * P * H <= kNewtonSize &&
-                      detail::motion_unknowns(rigid) * H * P <= kNewtonUnknowns;
-  double mu = 1e-3;  // the damping, relative to the normal matrix's diagonal
-  const double start_objective = objective;
+                      detail::small_problem(n, P, H) && detail::motion_unknowns(rigid) * H * P <= kNewtonUnknowns;
+  detail::LevenbergMarquardt damping;
+  std::vector<double> objectives{objective};  // before each step, then after it
   for (int k = 1; newton && k <= options.newton_steps && !stop && !refiner->exact(objective); ++k) {
     if (refiner->rig_newton_work(rigid) > kNewtonWork) break;  // (the supports can grow from step to step)
     const detail::RigNewtonSystem system = refiner->rig_newton_system(rigid);
-    const Eigen::VectorXd diagonal = system.normal.diagonal();
-    const double top = diagonal.maxCoeff();
-    bool improved = false;
-    double gain = 0;
-    for (int tries = 0; tries < 8 && !improved; ++tries, mu *= 4) {
-      Eigen::MatrixXd damped = system.normal;
-      damped.diagonal() += mu * (diagonal.array() + 1e-12 * top).matrix();
-      const Eigen::LLT<Eigen::MatrixXd> llt(damped);  // (positive definite once damped; blocked, unlike LDLT)
-      if (llt.info() != Eigen::Success) continue;
-      const Eigen::VectorXd d = llt.solve(-system.gradient);
-      if (!d.allFinite()) continue;
+    const bool improved = damping.step(system.normal, system.gradient, [&](const Eigen::VectorXd& d) {
       auto trial = std::make_unique<Refiner>(*refiner);
       trial->set_transforms(detail::rig_newton_move(refiner->transforms(), d, rigid));
       trial->weights();
       const double value = trial->objective();
-      if (value < objective) {
-        gain = (objective - value) / objective;
-        refiner = std::move(trial);
-        objective = value;
-        improved = true;
-        mu = std::max(mu / 12, 1e-12);  // (the loop's ×4 follows)
-      }
-    }
+      if (value >= objective) return false;
+      refiner = std::move(trial);
+      objective = value;
+      return true;
+    });
     if (!improved) break;
+    objectives.push_back(objective);
     result.newton_history.push_back(objective);
     report("Gauss-Newton step " + std::to_string(k), passes + k, objective);
-    if (gain < options.relative_tolerance) break;
+    if (objectives[k - 1] - objective < options.relative_tolerance * objectives[k - 1]) break;
     // Steps that converge only linearly (the supports changing, or no exact rig nearby) stop as well: an exact rig's
     // steps, once near it, each take most of the error.
-    const auto& h = result.newton_history;  // (h[k − 1] after step k)
-    const double before = k == kNewtonWindow ? start_objective : k > kNewtonWindow ? h[k - 1 - kNewtonWindow] : 0;
-    if (k >= kNewtonWindow && h[k - 1] > kNewtonWindowRatio * before) break;
+    if (k >= kNewtonWindow && objective > kNewtonWindowRatio * objectives[k - kNewtonWindow]) break;
   }
   result.iterations = passes;
   result.stopped_early = stop;

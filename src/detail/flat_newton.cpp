@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "levenberg_marquardt.h"
 #include "parallel.h"
 
 namespace hyperskin::detail {
@@ -80,37 +81,26 @@ FlatSolver::State newton_steps(const FlatSolver& solver, FlatSolver::State s, in
                                double floor, const std::function<bool(int, const FlatSolver::State&)>& report) {
   const int H = static_cast<int>(s.coords.rows());
   if (H < 2 || s.weighted) return s;
-  double mu = 1e-3;  // the damping, relative to the normal matrix's diagonal
+  LevenbergMarquardt damping;
   for (int step = 1; step <= max_steps && s.error > floor; ++step) {
     const Eigen::MatrixXd x = stacked_transforms(s.flat);  // 4H by R
     const TransformSystem system = solver.system(s);
     // Σ_i k_i r_iᵀ: half the energy's gradient (P_i r_i = r_i at the optimal coordinates).
     const Eigen::MatrixXd gradient = system.lhs * x - system.rhs;
-    const Eigen::MatrixXd normal = normal_matrix(solver, s, x);
-    const Eigen::VectorXd diagonal = normal.diagonal();
-    const double top = diagonal.maxCoeff();
-    bool improved = false;
-    for (int tries = 0; tries < 8 && !improved; ++tries, mu *= 4) {
-      // (JᵀJ + μ diag) d = −g: Levenberg–Marquardt (the diagonal also damps the gauge's null directions).
-      Eigen::MatrixXd damped = normal;
-      damped.diagonal() += mu * (diagonal.array() + 1e-12 * top).matrix();
-      const Eigen::LDLT<Eigen::MatrixXd> ldlt(damped.selfadjointView<Eigen::Lower>());
-      const Eigen::VectorXd d = ldlt.solve(-gradient.reshaped());
-      if (!d.allFinite()) continue;
+    double gain = 0;
+    const bool improved = damping.step(normal_matrix(solver, s, x), gradient.reshaped(), [&](const Eigen::VectorXd& d) {
       Eigen::MatrixXd flat = unstacked_transforms(x + d.reshaped(x.rows(), x.cols()));
       FlatSolver::normalize(flat);
-      if (!flat.allFinite()) continue;
+      if (!flat.allFinite()) return false;
       FlatSolver::State trial = solver.evaluate(flat, false);
-      if (trial.error < s.error) {
-        const double gain = (s.error - trial.error) / s.error;
-        s = std::move(trial);
-        improved = true;
-        mu = std::max(mu / 12, 1e-12);  // (the loop's ×4 follows)
-        if (report && !report(step, s)) return s;
-        if (gain < min_gain) return s;
-      }
-    }
+      if (trial.error >= s.error) return false;
+      gain = (s.error - trial.error) / s.error;
+      s = std::move(trial);
+      return true;
+    });
     if (!improved) break;
+    if (report && !report(step, s)) return s;
+    if (gain < min_gain) return s;
   }
   return s;
 }
