@@ -343,7 +343,17 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
     FitOptions plain = given;
     plain.closest_flat.no_extra_starts = true;
     FitResult other = fit_animation(animation, plain, progress, retry_exact);
-    if (other.metrics.e_rms < result.metrics.e_rms) return other;
+    const bool kept = other.metrics.e_rms < result.metrics.e_rms;
+    FitResult& winner = kept ? other : result;
+    const FitResult& loser = kept ? result : other;
+    winner.refit_without_extra_starts = kept ? "kept" : "dropped";
+    winner.seconds_vertex_transforms += loser.seconds_vertex_transforms;
+    winner.seconds_closest_flat += loser.seconds_closest_flat;
+    winner.seconds_simplex += loser.seconds_simplex;
+    winner.seconds_refine += loser.seconds_refine;
+    winner.seconds_skeleton += loser.seconds_skeleton;
+    winner.stopped_early = winner.stopped_early || other.stopped_early;
+    return std::move(winner);
   }
   return result;
 }

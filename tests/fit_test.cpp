@@ -148,12 +148,19 @@ TEST(Fit, ARigThatIsNotExactFromTheRefinedStartIsFittedAgainWithoutTheExtraStart
     });
     expect_valid_weights(r.rig.weights);
     EXPECT_LE(refits, 1);
-    if (refits == 0) continue;
+    if (refits == 0) {
+      EXPECT_EQ(r.refit_without_extra_starts, "");
+      continue;
+    }
     ++refitted;
     EXPECT_GT(first, 1e-3);
     fo.closest_flat.no_extra_starts = true;
     const FitResult plain = fit(a, fo);
     EXPECT_EQ(r.metrics.e_rms, std::min(first, plain.metrics.e_rms)) << bones << " bones, " << poses << " poses";
+    // The result says which fit it is.
+    EXPECT_EQ(r.refit_without_extra_starts, plain.metrics.e_rms < first ? "kept" : "dropped");
+    EXPECT_EQ(r.start, r.refit_without_extra_starts == "kept" ? plain.start : "refined_clusters");
+    EXPECT_EQ(plain.refit_without_extra_starts, "");
   }
   EXPECT_GE(refitted, 2);
 }

@@ -199,6 +199,13 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
       << r.start;
   EXPECT_EQ(report["command_line"], "hyperskin fit ...");
   EXPECT_EQ(report["parameters"]["closest_flat"]["rigid_starts"], false);
+  // The refit without Step 2's extra starts (fit.cpp), only where it ran.
+  EXPECT_EQ(r.refit_without_extra_starts, "");
+  EXPECT_FALSE(report["closest_flat"].contains("refit_without_extra_starts"));
+  FitResult refitted = r;
+  refitted.refit_without_extra_starts = "kept";
+  const nlohmann::json again = nlohmann::json::parse(io::fit_report_json(a, o, refitted, run));
+  EXPECT_EQ(again["closest_flat"]["refit_without_extra_starts"], "kept");
   EXPECT_EQ(nlohmann::json::parse(io::metrics_json(r.metrics, r.rig, a.num_vertices(), 5))["kg_error"],
             r.metrics.kg_error);
 }

@@ -130,6 +130,11 @@ struct FitResult {
   /// fields (Steps 1–3, the refinement's history) describe the fit of H handles, and seconds_refine includes the
   /// retry. Else 0.
   int exact_handles = 0;
+  /// Where Step 2's start from a rigid refinement (an extra start of small problems, ClosestFlatOptions::
+  /// no_extra_starts) won and the rig was not exact, the fit ran again without the extra starts and kept the rig with
+  /// the lower E_RMS: "kept" where that was the second fit's (all other fields are then the second fit's), "dropped"
+  /// where it was the first's; else empty. The seconds then include both fits.
+  std::string refit_without_extra_starts;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };

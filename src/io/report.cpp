@@ -118,6 +118,8 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
     report["closest_flat"]["fewer_handles"] = {{"handles", result.fewer_handles},
                                                {"e_rms", result.fewer_handles_e_rms}};
   if (result.exact_handles > 0) report["refine"]["exact_handles"] = result.exact_handles;  // (only where it applies)
+  if (!result.refit_without_extra_starts.empty())  // (only where it applies)
+    report["closest_flat"]["refit_without_extra_starts"] = result.refit_without_extra_starts;
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
   if (run.target_error > 0) {
     json steps = json::array();
