@@ -5,11 +5,13 @@
 #include <chrono>
 #include <limits>
 #include <map>
+#include <optional>
 #include <cmath>
 #include <cstdio>
 
 #include "detail/animation_checks.h"
 #include "detail/parallel.h"
+#include "detail/small_problem.h"
 
 namespace hyperskin {
 namespace {
@@ -44,6 +46,10 @@ constexpr double kExactERms = 1e-3;
 /// A flat at or below this E_RMS is near an exact rig: where the rig is above kExactERms the fit then looks for one
 /// with fewer handles (retry_with_fewer_handles).
 constexpr double kNearlyExactERms = 1e-2;
+/// The retry of an affine fit from a rigid rig (refine_from_rigid): its first passes, and the E_RMS below which it
+/// goes on whatever the affine rig's.
+constexpr int kRigidRetryPasses = 30;
+constexpr double kRigidRetryERms = 0.1;
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
@@ -167,6 +173,48 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
                             " (copies of its handles) that no vertex uses");
 }
 
+struct RigAndError {
+  Rig rig;
+  double e_rms = 0;
+};
+
+/// The retry of an affine fit (dense or sparse) on a small problem whose rig is not exact: the rigid refinement from
+/// Step 3's rig (its three starts: the flat's rigid points, the largest weights, the trajectories' clusters), then the
+/// refinement with the fit's own options from that rigid rig. Exact rigid rigs whose affine fit ended in a poor basin
+/// come back so (random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3: dense misses 17 → 11; a 7-bone
+/// tube of 160 vertices and 6 poses, dense E_RMS 2.50 → 7.3e-7). The rigid refinement first runs kRigidRetryPasses
+/// passes without Gauss–Newton steps and goes on only where it is then below `bar`: a noisy animation's rigid rig is
+/// far above its affine one (`hyperskin example` 1152 × 12, H = 6: 8.59 against 3.40), so such fits pay for those
+/// passes alone. Returns the rig and its E_RMS, or nothing where the rigid rig stayed above the bar or the fit was
+/// asked to stop.
+/// @param[in] unit      the animation in the fit's normalised coordinates
+/// @param[in] clusters  Step 2's rigid k-means on all vertices, or null (refine_rig)
+std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& step3_rig, const RefineOptions& refine,
+                                             const RigidClusters* clusters, double bar, const ProgressCallback& relay) {
+  bool stop = false;
+  auto labelled = [&](const Progress& event) {  // (its events, named so)
+    Progress e = event;
+    e.message = "(from a rigid rig) " + event.message;
+    if (!relay(e)) stop = true;
+    return !stop;
+  };
+  auto e_rms = [&](const Rig& rig) { return compare_to_rig(unit.rest, unit.poses, rig).e_rms; };
+  RefineOptions rigid = refine;
+  rigid.rigid = true;
+  rigid.max_iterations = std::min(refine.max_iterations, kRigidRetryPasses);
+  rigid.newton_steps = 0;
+  const RefineResult short_run = refine_rig(unit, step3_rig, rigid, labelled, clusters);
+  if (stop || !(e_rms(short_run.rig) < bar)) return std::nullopt;
+  rigid.max_iterations = refine.max_iterations;
+  rigid.newton_steps = refine.newton_steps;
+  const RefineResult rigid_run = refine_rig(unit, short_run.rig, rigid, labelled, clusters);
+  if (stop) return std::nullopt;
+  RefineResult affine_run = refine_rig(unit, rigid_run.rig, refine, labelled);
+  if (stop) return std::nullopt;
+  const double error = e_rms(affine_run.rig);
+  return RigAndError{std::move(affine_run.rig), error};
+}
+
 FitResult fit_animation(const Animation& animation, const FitOptions& given, const ProgressCallback& progress,
                         bool retry_exact) {
   validate(given);
@@ -261,6 +309,10 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
 
   const RefineOptions& refine = options.refine;
   double rig_e_rms = result.unrefined_metrics.e_rms;  // of result.rig
+  // (Step 3's rig, for the retry from a rigid rig; small problems only.)
+  const bool rigid_retry = !refine.rigid && !refine.no_rigid_retry && refine.max_iterations > 0 &&
+                           refine.smoothness == 0 && !refine.solve_rest && detail::small_problem(n, P, H);
+  const Rig step3_rig = rigid_retry ? result.rig : Rig();
   if (refine.max_iterations > 0 && !stop) {
     t = std::chrono::steady_clock::now();
     RefineResult refined = refine_rig(unit, result.rig, refine, relay, &step2.rigid_clusters);
@@ -290,6 +342,21 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
                        (steps > 0 ? " and " + std::to_string(steps) + " Gauss-Newton step" + (steps == 1 ? "" : "s")
                                   : ""),
                    refined.iterations, refined_e_rms, result.seconds_refine, true});
+  }
+  if (rigid_retry && !stop && rig_e_rms > kExactERms) {
+    t = std::chrono::steady_clock::now();
+    std::optional<RigAndError> retried =
+        refine_from_rigid(unit, step3_rig, refine, &step2.rigid_clusters, std::max(rig_e_rms, kRigidRetryERms), relay);
+    const bool kept = retried && !stop && retried->e_rms < rig_e_rms;
+    result.rigid_retry = kept ? "kept" : "dropped";
+    result.seconds_refine += seconds_since(t);
+    const std::string outcome =
+        kept      ? "retried from a rigid rig: better, kept"
+        : retried ? "retried from a rigid rig: not better"
+        : stop    ? "retry from a rigid rig: stopped"
+                  : "no retry from a rigid rig: worse after " + std::to_string(kRigidRetryPasses) + " passes";
+    relay(Progress{"refine", outcome, 0, kept ? retried->e_rms : rig_e_rms, result.seconds_refine, true});
+    if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
   }
   // A rigid or sparse rig far from a flat that is near an exact rig (retry_with_fewer_handles), with fewer than 3P + 1
   // handles (those fit any animation exactly, so their flat says nothing). Not for dense fits: their rig is as close

@@ -589,12 +589,53 @@ TEST(ExactRig, EightBoneTubesWithFewPosesAndStepTwosExtraStarts) {
       FitOptions fo;
       fo.handles = 8;
       fo.closest_flat.no_extra_starts = true;
+      fo.refine.no_rigid_retry = true;  // (which mends some of these too: the extra starts alone)
       dense_without += fit(a, fo).metrics.e_rms < 1e-3;
     }
-  // (GCC: 15 of 16 dense, 11 without the extra starts, 15 rigid; clang's sanitized build: 13 and 13.)
+  // (GCC: 16 of 16 dense, 11 without the extra starts and the rigid retry, 15 rigid; clang's sanitized build: 13
+  // and 13 before the rigid retry.)
   EXPECT_GE(dense, 12);
   EXPECT_GE(rigid, 12);
   EXPECT_GE(dense, dense_without + 2);
+}
+
+// Affine fits of exact rigid rigs that end in a poor basin (Step 2's flat there: E_RMS 0.13–0.71 after the
+// refinement) come back exact from the rigid refinement of Step 3's rig (fit.cpp: refine_from_rigid). These 6 tubes
+// of 160 vertices are those of 72 (6, 7 and 8 bones, 4 and 6 poses, seeds 101–112) where the retry made the
+// difference (GCC); it made no fit worse. A noisy animation's retry stops after its first rigid passes.
+TEST(ExactRig, AffineFitsOfRigidTubesRetriedFromARigidRig) {
+  int exact = 0, exact_without = 0;
+  for (const auto& [bones, poses, seed] : {std::tuple{6, 4, 107u}, std::tuple{6, 4, 111u}, std::tuple{6, 6, 107u},
+                                           std::tuple{6, 6, 111u}, std::tuple{7, 6, 112u}, std::tuple{8, 6, 103u}}) {
+    const Animation a = rigid_tube(bones, poses, seed, 10, 1.5, 0.0).animation;
+    FitOptions fo;
+    fo.handles = bones;
+    const FitResult with = fit(a, fo);
+    expect_valid_weights(with.rig.weights);
+    fo.refine.no_rigid_retry = true;
+    const FitResult without = fit(a, fo);
+    EXPECT_EQ(without.rigid_retry, "");
+    exact += with.metrics.e_rms < 1e-3;
+    exact_without += without.metrics.e_rms < 1e-3;
+    if (without.metrics.e_rms >= 1e-3) {  // (then the retry ran, and kept its rig where it did better)
+      EXPECT_EQ(with.rigid_retry, with.metrics.e_rms < without.metrics.e_rms ? "kept" : "dropped");
+      EXPECT_LE(with.metrics.e_rms, without.metrics.e_rms);
+    }
+  }
+  EXPECT_GE(exact, 5);
+  EXPECT_LE(exact_without, 2);
+  // Noisy: the rigid rig is far worse after its first passes, so the retry stops there and the rig is the same.
+  SyntheticOptions so;
+  so.handles = 6;
+  so.poses = 12;
+  so.noise = 2e-3;
+  const Animation noisy = make_synthetic_animation(so).animation;
+  FitOptions fo;
+  fo.handles = 6;
+  const FitResult tried = fit(noisy, fo);
+  EXPECT_EQ(tried.rigid_retry, "dropped");
+  fo.refine.no_rigid_retry = true;
+  EXPECT_EQ(tried.metrics.e_rms, fit(noisy, fo).metrics.e_rms);
 }
 
 // The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user

@@ -39,7 +39,7 @@ TEST(Options, EveryOptionHasAUniqueNameAHelpLineAndADefaultInItsRange) {
     EXPECT_EQ(find_option(info.name), &info) << info.name;
   });
   // FitOptions' own 2, Step 1's 2, Step 2's 12, Step 3's 7, the refinement's 7, the skeleton's 3.
-  EXPECT_EQ(count, 34);
+  EXPECT_EQ(count, 35);
   EXPECT_EQ(find_option("no_such_option"), nullptr);
   EXPECT_NO_THROW(validate(defaults));
 }

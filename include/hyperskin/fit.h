@@ -135,6 +135,10 @@ struct FitResult {
   /// the lower E_RMS: "kept" where that was the second fit's (all other fields are then the second fit's), "dropped"
   /// where it was the first's; else empty. The seconds then include both fits.
   std::string refit_without_extra_starts;
+  /// Where an affine fit of a small problem was not exact and was refined once more from a rigid rig
+  /// (RefineOptions::no_rigid_retry): "kept" where that gave the rig, "dropped" where not; else empty. The refinement's
+  /// fields above describe the first refinement; seconds_refine includes the retry.
+  std::string rigid_retry;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };

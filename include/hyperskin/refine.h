@@ -66,6 +66,11 @@ struct RefineOptions {
   /// weights and crawl where the two are strongly coupled (few poses, several pieces). Not with smoothness or
   /// solve_rest. 0 = none.
   int newton_steps = 30;
+  /// fit() only (refine_rig does not read it): an affine fit (not rigid; dense or with max_influences) of a small
+  /// problem whose rig is not exact is refined once more from the rigid refinement of Step 3's rig, and the better rig
+  /// is kept (an exact rigid rig whose affine fit ended in a poor basin comes back so; fit.cpp: refine_from_rigid).
+  /// This turns that off. Not with smoothness or solve_rest.
+  bool no_rigid_retry = false;
 };
 
 /// The declarations of RefineOptions (options.h).
@@ -88,6 +93,9 @@ inline constexpr std::array kRefineOptions = {
     declare("refine_newton", &RefineOptions::newton_steps, OptionGroup::solver, closed(0, 1000),
             "Refinement on small problems (N x 3P x H <= 2e6, at most 1200 transform unknowns): most Gauss-Newton "
             "steps on the transforms and weights together after the passes, where the fit is not exact (0 = none)"),
+    declare("no_rigid_retry", &RefineOptions::no_rigid_retry, OptionGroup::solver, any_value(),
+            "Refinement on small problems (N x 3P x H <= 2e6) whose affine rig is not exact: no second refinement "
+            "from a rigid rig (faster there, less robust; without --rigid only)"),
 };
 constexpr const auto& declarations(std::type_identity<RefineOptions>) { return kRefineOptions; }
 static_assert(field_count<RefineOptions>() == kRefineOptions.size(), "every field of RefineOptions needs a declaration");
