@@ -34,9 +34,12 @@ constexpr int kAndersonMemory = 3;
 /// kNewtonWork multiply-adds per system (detail::rig_newton_work).
 constexpr double kNewtonWork = 2e9;
 constexpr int kNewtonUnknowns = 1200;
-/// The Gauss–Newton steps stop once the objective falls by less than 30 % over 3 steps (it is the squared error).
+/// The Gauss–Newton steps stop once the objective falls by less than 20 % over 3 steps (it is the squared error). At
+/// 30 % (random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3) 4 `--rigid`, 2 `-K 4` and 11 dense fits
+/// missed, the steps having stopped on some of them while still gaining 8–10 % each; at 20 % 2, 1 and 10 (none new)
+/// for 2–5 % more time; at 10 % 2, 0 and 10 (one new) for 13–17 % more.
 constexpr int kNewtonWindow = 3;
-constexpr double kNewtonWindowRatio = 0.7;
+constexpr double kNewtonWindowRatio = 0.8;
 
 void validate(const RefineOptions& options) {
   validate_declared(options);

@@ -62,7 +62,7 @@ struct RefineOptions {
   /// On small problems (N·3P·H ≤ 2·10⁶, at most 1200 motion unknowns: 6HP rigid, 12HP affine) where the passes end
   /// short of an exact fit: at most this many Gauss–Newton steps on the transforms and the weights together
   /// (detail/rig_newton.h; damped, each kept only where it lowers the objective; they stop when one gains less than
-  /// relative_tolerance, or three together less than 30 %). The passes alternate between the transforms and the
+  /// relative_tolerance, or three together less than 20 %). The passes alternate between the transforms and the
   /// weights and crawl where the two are strongly coupled (few poses, several pieces). Not with smoothness or
   /// solve_rest. 0 = none.
   int newton_steps = 30;
