@@ -599,12 +599,34 @@ TEST(ExactRig, EightBoneTubesWithFewPosesAndStepTwosExtraStarts) {
   EXPECT_GE(dense, dense_without + 2);
 }
 
-// Affine fits of exact rigid rigs that end in a poor basin (Step 2's flat there: E_RMS 0.13–0.71 after the
-// refinement) come back exact from the rigid refinement of Step 3's rig (fit.cpp: refine_from_rigid). These 6 tubes
-// of 160 vertices are those of 72 (6, 7 and 8 bones, 4 and 6 poses, seeds 101–112) where the retry made the
-// difference (GCC); it made no fit worse. A noisy animation's retry stops after its first rigid passes.
+// Affine fits of exact rigid rigs that end in a poor basin come back exact from the rigid refinement of Step 3's rig
+// (fit.cpp: refine_from_rigid). First, fits whose Step 2 is cut short (no iterations, one PCA start): the affine
+// refinement stops at Step 3's rig, a fixed point of its alternation, far from exact; the rigid refinement also
+// starts from the trajectories' clusters.
 TEST(ExactRig, AffineFitsOfRigidTubesRetriedFromARigidRig) {
-  int exact = 0, exact_without = 0;
+  int poor = 0;
+  for (unsigned seed : {5u, 6u, 7u}) {
+    const Animation a = rigid_tube(5, 10, seed, 8).animation;
+    FitOptions fo;
+    fo.handles = 5;
+    fo.closest_flat.max_iterations = 0;
+    fo.closest_flat.start_fraction = 0.25;
+    fo.closest_flat.no_extra_starts = true;
+    const FitResult with = fit(a, fo);
+    expect_valid_weights(with.rig.weights);
+    fo.refine.no_rigid_retry = true;
+    const FitResult without = fit(a, fo);
+    EXPECT_EQ(without.rigid_retry, "");
+    if (without.metrics.e_rms < 1e-3) continue;  // (GCC: all three at 0.46–1.24)
+    ++poor;
+    EXPECT_LT(with.metrics.e_rms, 1e-3) << "seed " << seed;
+    EXPECT_EQ(with.rigid_retry, "kept");
+  }
+  ASSERT_GE(poor, 2);  // (else these fits no longer test the retry)
+  // Then default fits that end in such a basin: 6 tubes of 160 vertices, those of 72 (6, 7 and 8 bones, 4 and 6
+  // poses, seeds 101–112) where the retry made the difference with GCC (0.13–0.71 without it; none got worse). Which
+  // fits end in a poor basin moves with rounding: in clang's sanitized build 5 of the 6 were exact without it.
+  int exact = 0;
   for (const auto& [bones, poses, seed] : {std::tuple{6, 4, 107u}, std::tuple{6, 4, 111u}, std::tuple{6, 6, 107u},
                                            std::tuple{6, 6, 111u}, std::tuple{7, 6, 112u}, std::tuple{8, 6, 103u}}) {
     const Animation a = rigid_tube(bones, poses, seed, 10, 1.5, 0.0).animation;
@@ -614,16 +636,14 @@ TEST(ExactRig, AffineFitsOfRigidTubesRetriedFromARigidRig) {
     expect_valid_weights(with.rig.weights);
     fo.refine.no_rigid_retry = true;
     const FitResult without = fit(a, fo);
-    EXPECT_EQ(without.rigid_retry, "");
     exact += with.metrics.e_rms < 1e-3;
-    exact_without += without.metrics.e_rms < 1e-3;
-    if (without.metrics.e_rms >= 1e-3) {  // (then the retry ran, and kept its rig where it did better)
+    EXPECT_LE(with.metrics.e_rms, without.metrics.e_rms);
+    if (without.metrics.e_rms >= 1e-3)  // (then the retry ran, and kept its rig where it did better)
       EXPECT_EQ(with.rigid_retry, with.metrics.e_rms < without.metrics.e_rms ? "kept" : "dropped");
-      EXPECT_LE(with.metrics.e_rms, without.metrics.e_rms);
-    }
+    else
+      EXPECT_EQ(with.rigid_retry, "");
   }
   EXPECT_GE(exact, 5);
-  EXPECT_LE(exact_without, 2);
   // Noisy: the rigid rig is far worse after its first passes, so the retry stops there and the rig is the same.
   SyntheticOptions so;
   so.handles = 6;
