@@ -36,8 +36,8 @@ constexpr double kNewtonWork = 2e9;
 constexpr int kNewtonUnknowns = 1200;
 /// The Gauss–Newton steps stop once the objective falls by less than 20 % over 3 steps (it is the squared error). At
 /// 30 % (random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3) 4 `--rigid`, 2 `-K 4` and 11 dense fits
-/// missed, the steps having stopped on some of them while still gaining 8–10 % each; at 20 % 2, 1 and 10 (none new)
-/// for 2–5 % more time; at 10 % 2, 0 and 10 (one new) for 13–17 % more.
+/// missed, the steps having stopped on some of them while still gaining (seed 1 #30: 3, 8 and 14 % in its 3 steps);
+/// at 20 % 2, 1 and 10 (none new) for 2–5 % more time; at 10 % 2, 0 and 10 (one new) for 13–17 % more.
 constexpr int kNewtonWindow = 3;
 constexpr double kNewtonWindowRatio = 0.8;
 
