@@ -54,6 +54,17 @@ constexpr double kRigidRetryERms = 0.1;
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
 
+/// The events of a fit or refinement run inside this one, relayed with `prefix` before their messages; `stop` turns
+/// true once the relay asks to stop. (relay and stop must outlive the callback.)
+ProgressCallback prefixed(const ProgressCallback& relay, std::string prefix, bool& stop) {
+  return [&relay, &stop, prefix = std::move(prefix)](const Progress& event) {
+    Progress e = event;
+    e.message = prefix + event.message;
+    if (!relay(e)) stop = true;
+    return !stop;
+  };
+}
+
 /// Steps 1 and 2 for `handles` handles. Step 2's starts made of rigid motions (ClosestFlatOptions::rigid_starts, in
 /// the automatic choice) come from the trajectories, not from Step 1's transforms: there Step 2 is tried without them
 /// first, and Step 1 runs only where none of those starts applies (one handle, known beforehand; else
@@ -111,12 +122,7 @@ void retry_with_fewer_handles(const Animation& unit, const FitOptions& options, 
   const int n = unit.num_vertices(), P = unit.num_poses();
   bool stop = false;
   auto labelled = [&](int handles) {  // the events of a fit of fewer handles, named so
-    return [&relay, &stop, handles](const Progress& event) {
-      Progress e = event;
-      e.message = "(exact rig? " + std::to_string(handles) + " handles) " + event.message;
-      if (!relay(e)) stop = true;
-      return !stop;
-    };
+    return prefixed(relay, "(exact rig? " + std::to_string(handles) + " handles) ", stop);
   };
   std::map<int, double> flat_e_rms;  // of the counts tried
   auto flat_fits = [&](int handles) {
@@ -192,12 +198,7 @@ struct RigAndError {
 std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& step3_rig, const RefineOptions& refine,
                                              const RigidClusters* clusters, double bar, const ProgressCallback& relay) {
   bool stop = false;
-  auto labelled = [&](const Progress& event) {  // (its events, named so)
-    Progress e = event;
-    e.message = "(from a rigid rig) " + event.message;
-    if (!relay(e)) stop = true;
-    return !stop;
-  };
+  const ProgressCallback labelled = prefixed(relay, "(from a rigid rig) ", stop);  // (its events, named so)
   auto e_rms = [&](const Rig& rig) { return compare_to_rig(unit.rest, unit.poses, rig).e_rms; };
   RefineOptions rigid = refine;
   rigid.rigid = true;
