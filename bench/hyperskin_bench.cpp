@@ -2,11 +2,12 @@
 // ../shared/data exists, and on synthetic animations generated in code. Prints one markdown table.
 //
 //   build/bench/hyperskin_bench [--repeat 5] [--threads 2] [--only horse] [--synthetic] [--huge] [--scaling]
-//                               [--compress] [--exact-rigs 300 [--seed 3]]
+//                               [--compress] [--exact-rigs 300 [--seed 3] [--exact-rigs-log FILE]]
 //
 // --exact-rigs N fits N random animations that are exactly linear blend skinning (random_exact_rig) with their true
 // bone count, dense, rigid and (where every vertex has at most 4 influences) rigid with K = 4, and counts the fits
-// above E_RMS 1e-3 (issue 17: exact rigs must come back exact); it runs only that.
+// above E_RMS 1e-3 (issue 17: exact rigs must come back exact); it runs only that. --exact-rigs-log writes each
+// fit's E_RMS and seconds to FILE, to compare two builds fit by fit.
 //
 // --compress adds a table of `hyperskin compress` (io/compress.h) on the shared animations at budgets of the
 // paper's Table 3, and of decoding the file (parse_hsk and skinning the poses); `--only compress` runs only those.
@@ -28,6 +29,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <map>
 #include <random>
@@ -227,8 +229,9 @@ ExactRig random_exact_rig(std::mt19937& rng) {
   return out;
 }
 
-/// --exact-rigs: `count` random exact rigs from `seed`, each fitted with its true bone count.
-void exact_rigs_table(int count, unsigned seed) {
+/// --exact-rigs: `count` random exact rigs from `seed`, each fitted with its true bone count; with a `log`, one
+/// line per fit there ("index mode e_rms seconds"), to compare two builds fit by fit.
+void exact_rigs_table(int count, unsigned seed, std::ostream* log) {
   struct Tally {
     int fits = 0, missed = 0, few_poses = 0, few_poses_missed = 0;
   };
@@ -263,6 +266,7 @@ void exact_rigs_table(int count, unsigned seed) {
       }
       times.emplace_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count(),
                          "#" + std::to_string(t) + " " + m.name);
+      if (log) *log << t << ' ' << m.name << ' ' << e_rms << ' ' << times.back().first << '\n';
       const bool missed = !(e_rms < 1e-3);
       Tally& c = tally[m.name];
       ++c.fits, c.missed += missed;
@@ -310,10 +314,21 @@ int main(int argc, char** argv) {
   cli.add_option("--exact-rigs", exact_rigs,
                  "Only fit this many random exact rigs with their true bone count and count those above E_RMS 1e-3");
   cli.add_option("--seed", seed, "The random exact rigs' seed")->capture_default_str();
+  std::string exact_rigs_log;
+  cli.add_option("--exact-rigs-log", exact_rigs_log,
+                 "With --exact-rigs: also write one line per fit to this file (index, mode, E_RMS, seconds)");
   CLI11_PARSE(cli, argc, argv);
   if (threads > 0) omp_set_num_threads(threads);
   if (exact_rigs > 0) {
-    exact_rigs_table(exact_rigs, seed);
+    std::ofstream log;
+    if (!exact_rigs_log.empty()) {
+      log.open(exact_rigs_log);
+      if (!log) {
+        std::fprintf(stderr, "hyperskin_bench: --exact-rigs-log %s: cannot open for writing\n", exact_rigs_log.c_str());
+        return 4;
+      }
+    }
+    exact_rigs_table(exact_rigs, seed, exact_rigs_log.empty() ? nullptr : &log);
     return 0;
   }
 

@@ -15,6 +15,7 @@
 #include "detail/flat_solver.h"
 #include "detail/flat_start.h"
 #include "detail/lbfgs.h"
+#include "detail/refine_use.h"
 #include "detail/rigid_clustering.h"
 #include "detail/sampling.h"
 #include "detail/small_problem.h"
@@ -51,6 +52,8 @@ constexpr double kNewtonGain = 0.01;
 /// from the runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations
 /// had picked a start that ended far above another).
 constexpr int kRefinedPasses = 30;
+/// That start's most Gauss–Newton steps (RefineOptions::newton_steps; Step 2's own steps go on from it).
+constexpr int kRefinedNewtonSteps = 30;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
 /// step, normalised, then the local step), which the weighted energy always uses.
@@ -374,8 +377,11 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         refine.rigid = true;
         refine.max_iterations = kRefinedPasses;
         refine.cluster_rounds = kClusterRounds;
+        refine.newton_steps = kRefinedNewtonSteps;
         // (`small` implies all N vertices, so result.rigid_clusters holds this k-means, for the refinement to take over.)
-        Eigen::MatrixXd flat = refine_rig(animation, clustered, refine, {}, &result.rigid_clusters).rig.transforms;
+        Eigen::MatrixXd flat = detail::refine_rig(animation, clustered, refine, {}, &result.rigid_clusters,
+                                                  detail::RefineUse::flat_start)
+                                   .rig.transforms;
         FlatSolver::normalize(flat);
         if (flat.allFinite())
           try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "refined_clusters",

@@ -12,6 +12,7 @@
 
 #include "detail/anderson.h"
 #include "detail/levenberg_marquardt.h"
+#include "detail/refine_use.h"
 #include "detail/refiner.h"
 #include "detail/skinning_systems.h"
 #include "detail/small_problem.h"
@@ -40,6 +41,14 @@ constexpr int kNewtonUnknowns = 1200;
 /// at 20 % 2, 1 and 10 (none new) for 2–5 % more time; at 10 % 2, 0 and 10 (one new) for 13–17 % more.
 constexpr int kNewtonWindow = 3;
 constexpr double kNewtonWindowRatio = 0.8;
+/// Within E_RMS kNearExactERms (an RMS distance of 2e-5 of the diagonal) the steps of the answer's refinement
+/// (detail::RefineUse::answer) stop only at less than 5 % over 3 steps: there they crawl while the supports still
+/// change, towards an exact rig. The random exact rigs' two `--rigid` misses and one `-K 4` miss at 20 % (seed 1 #21
+/// at E_RMS 0.0065, seed 2 #22 at 0.0010 and 0.0023) end at 1.4e-5, 6.9e-4 and 1.7e-7 (60, 20 and 24 steps), and
+/// their 2029 fits took 0.4 % more time. In Step 2's refined start as well (RefineUse::flat_start) they took 11 %
+/// more, on rigs exact either way.
+constexpr double kNearExactERms = 0.02;
+constexpr double kNearExactWindowRatio = 0.95;
 
 void validate(const RefineOptions& options) {
   validate_declared(options);
@@ -120,6 +129,11 @@ Eigen::MatrixXd solve_transforms(const Eigen::MatrixXd& rest, const Eigen::Matri
 
 RefineResult refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options,
                         const ProgressCallback& progress, const RigidClusters* clusters) {
+  return detail::refine_rig(animation, start, options, progress, clusters, detail::RefineUse::answer);
+}
+
+RefineResult detail::refine_rig(const Animation& animation, const Rig& start, const RefineOptions& options,
+                                const ProgressCallback& progress, const RigidClusters* clusters, RefineUse use) {
   const int n = animation.num_vertices(), P = animation.num_poses(), H = start.num_handles();
   if (start.weights.rows() != n || start.transforms.rows() != 12 * P || start.transforms.cols() != H ||
       (start.rest.size() > 0 && (start.rest.rows() != n || start.rest.cols() != 3)))
@@ -304,8 +318,11 @@ RefineResult refine_rig(const Animation& animation, const Rig& start, const Refi
     report("Gauss-Newton step " + std::to_string(k), passes + k, objective);
     if (objectives[k - 1] - objective < options.relative_tolerance * objectives[k - 1]) break;
     // Steps that converge only linearly (the supports changing, or no exact rig nearby) stop as well: an exact rig's
-    // steps, once near it, each take most of the error.
-    if (k >= kNewtonWindow && objective > kNewtonWindowRatio * objectives[k - kNewtonWindow]) break;
+    // steps, once near it, each take most of the error. Near an exact fit the answer's steps go on at a slower rate.
+    const bool near_exact = use == detail::RefineUse::answer &&
+                            e_rms_from_squared_error(objective, n, P, diagonal) < kNearExactERms;
+    const double ratio = near_exact ? kNearExactWindowRatio : kNewtonWindowRatio;
+    if (k >= kNewtonWindow && objective > ratio * objectives[k - kNewtonWindow]) break;
   }
   result.iterations = passes;
   result.stopped_early = stop;

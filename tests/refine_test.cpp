@@ -720,6 +720,41 @@ TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
   }
 }
 
+// Near an exact fit (E_RMS below 0.02) the refinement's Gauss–Newton steps go on where three together gain less than
+// 20 % and stop only below 5 % (refine.cpp, kNearExactERms): there they crawl while the supports change, towards an
+// exact rig. Exact rigs of 4 separate pieces (9 rigid bones) with 4 poses bent up to 0.3 rad, from Step 3's rig:
+// wherever the steps went on past the old stop, that was near exact. Of seeds 1–16, 5 went on from above E_RMS 1e-3
+// (where the old stop left them: 0.0015–0.0062) to below it (5.5e-4 to 7e-7); these are those 5 (GCC).
+TEST(Refine, GaussNewtonStepsGoOnNearAnExactRig) {
+  int recovered = 0;
+  for (unsigned seed : {1u, 9u, 10u, 11u, 15u}) {
+    std::vector<SyntheticAnimation> parts;
+    const int bones[4] = {3, 2, 2, 2};
+    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 0.3, 0.05));
+    const Animation a = side_by_side(parts);
+    RefineOptions o;
+    o.rigid = true;
+    const RefineResult r = refine_rig(a, unrefined_rig(a, 9), o);
+    const int n = a.num_vertices(), P = a.num_poses();
+    const double diagonal = bounding_box_diagonal(a.rest);
+    auto e = [&](double objective) { return e_rms_from_squared_error(objective, n, P, diagonal); };
+    std::vector<double> objectives = {r.history.back()};
+    objectives.insert(objectives.end(), r.newton_history.begin(), r.newton_history.end());
+    size_t old_stop = objectives.size() - 1;  // where a 20 % rule at any error would have stopped
+    for (size_t k = 3; k < objectives.size(); ++k)
+      if (objectives[k] > 0.8 * objectives[k - 3]) {
+        old_stop = k;
+        break;
+      }
+    std::printf("seed %u: %zu steps, E_RMS %.3g after the passes, %.3g at step %zu, %.3g at the end\n", seed,
+                objectives.size() - 1, e(objectives[0]), e(objectives[old_stop]), old_stop, e(objectives.back()));
+    if (old_stop + 1 == objectives.size()) continue;
+    EXPECT_LT(e(objectives[old_stop]), 0.02) << "seed " << seed;
+    recovered += e(objectives[old_stop]) > 1e-3 && e(objectives.back()) < 1e-3;
+  }
+  EXPECT_GE(recovered, 3);
+}
+
 // No Gauss–Newton steps where the system would be large: 6HP = 4800 motion unknowns (H = 20, 40 poses).
 TEST(Refine, NoGaussNewtonStepsWithManyMotionUnknowns) {
   SyntheticOptions so;

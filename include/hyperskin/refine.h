@@ -62,10 +62,10 @@ struct RefineOptions {
   /// On small problems (N·3P·H ≤ 2·10⁶, at most 1200 motion unknowns: 6HP rigid, 12HP affine) where the passes end
   /// short of an exact fit: at most this many Gauss–Newton steps on the transforms and the weights together
   /// (detail/rig_newton.h; damped, each kept only where it lowers the objective; they stop when one gains less than
-  /// relative_tolerance, or three together less than 20 %). The passes alternate between the transforms and the
-  /// weights and crawl where the two are strongly coupled (few poses, several pieces). Not with smoothness or
-  /// solve_rest. 0 = none.
-  int newton_steps = 30;
+  /// relative_tolerance, or three together less than 20 %, or 5 % within E_RMS 0.02 of an exact fit). The passes
+  /// alternate between the transforms and the weights and crawl where the two are strongly coupled (few poses, several
+  /// pieces). Not with smoothness or solve_rest. 0 = none.
+  int newton_steps = 60;
   /// fit() only (refine_rig does not read it): an affine fit (not rigid; dense or with max_influences) of a small
   /// problem whose rig is not exact is refined once more from the rigid refinement of Step 3's rig, and the better rig
   /// is kept (an exact rigid rig whose affine fit ended in a poor basin comes back so; fit.cpp: refine_from_rigid).
