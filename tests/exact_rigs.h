@@ -49,4 +49,13 @@ inline Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
   return all;
 }
 
+/// Four rigid tubes of 3, 2, 2 and 2 bones (9 in all) side by side, 12 rings each, weights cut off below 0.05; piece k
+/// has seed first_seed + k.
+inline Animation four_pieces(int poses, unsigned first_seed, double max_angle) {
+  std::vector<SyntheticAnimation> parts;
+  const int bones[4] = {3, 2, 2, 2};
+  for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], poses, first_seed + k, 12, max_angle, 0.05));
+  return side_by_side(parts);
+}
+
 }  // namespace hyperskin::test

@@ -17,6 +17,7 @@
 
 using namespace hyperskin;
 using hyperskin::test::rigid_tube;
+using hyperskin::test::four_pieces;
 using hyperskin::test::side_by_side;
 
 namespace {
@@ -547,10 +548,7 @@ TEST(ExactRig, RigidFitsOfACharacterWithABoneThatMovesInFewPoses) {
 // without the PCA starts.
 TEST(ExactRig, RigidFitsOfFourPiecesWithTenPoses) {
   for (unsigned seed = 1; seed <= 10; ++seed) {
-    std::vector<SyntheticAnimation> parts;
-    const int bones[4] = {3, 2, 2, 2};
-    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 10, 100 * seed + k, 12, 1.5, 0.05));
-    EXPECT_LT(exact_fit_error(side_by_side(parts), 9, true), 1e-3) << "seed " << seed;
+    EXPECT_LT(exact_fit_error(four_pieces(10, 100 * seed, 1.5), 9, true), 1e-3) << "seed " << seed;
   }
 }
 
@@ -562,10 +560,7 @@ TEST(ExactRig, RigidFitsOfFourPiecesWithTenPoses) {
 TEST(ExactRig, FourPiecesWithFourPoses) {
   int dense = 0, rigid = 0;
   for (unsigned seed = 1; seed <= 6; ++seed) {
-    std::vector<SyntheticAnimation> parts;
-    const int bones[4] = {3, 2, 2, 2};
-    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k, 12, 0.6, 0.05));
-    const Animation a = side_by_side(parts);
+    const Animation a = four_pieces(4, 100 * seed, 0.6);
     dense += exact_fit_error(a, 9) < 1e-3;
     rigid += exact_fit_error(a, 9, true) < 1e-3;
   }
@@ -840,10 +835,7 @@ TEST(ExactRig, DenseWeightsOnAShortTube) {
 TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
   int crawled = 0;
   for (unsigned seed : {1u, 3u, 7u, 9u}) {
-    std::vector<SyntheticAnimation> parts;
-    const int bones[4] = {3, 2, 2, 2};
-    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 1.5, 0.05));
-    const Animation a = side_by_side(parts);
+    const Animation a = four_pieces(4, 100 * seed + 7, 1.5);
     FitOptions fo;
     fo.handles = 9;
     fo.refine.rigid = true;

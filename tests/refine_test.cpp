@@ -25,6 +25,7 @@
 
 using namespace hyperskin;
 using hyperskin::test::rigid_tube;
+using hyperskin::test::four_pieces;
 using hyperskin::test::side_by_side;
 
 namespace {
@@ -690,10 +691,7 @@ TEST(RigNewton, SystemIsTheJointSystemWithTheWeightsEliminated) {
 // the rigid passes crawl, the steps finish. The affine refinement's steps are only checked to lower the objective.
 TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
   for (unsigned seed : {1u, 7u}) {
-    std::vector<SyntheticAnimation> parts;
-    const int bones[4] = {3, 2, 2, 2};
-    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 1.5, 0.05));
-    const Animation a = side_by_side(parts);
+    const Animation a = four_pieces(4, 100 * seed + 7, 1.5);
     const Rig start = unrefined_rig(a, 9);
     for (bool rigid : {true, false}) {
       RefineOptions o;
@@ -729,10 +727,7 @@ TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
 TEST(Refine, GaussNewtonStepsGoOnNearAnExactRig) {
   int went_on = 0, recovered = 0;
   for (unsigned seed : {1u, 9u, 11u}) {
-    std::vector<SyntheticAnimation> parts;
-    const int bones[4] = {3, 2, 2, 2};
-    for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], 4, 100 * seed + k + 7, 12, 0.3, 0.05));
-    const Animation a = side_by_side(parts);
+    const Animation a = four_pieces(4, 100 * seed + 7, 0.3);
     RefineOptions o;
     o.rigid = true;
     const RefineResult r = refine_rig(a, unrefined_rig(a, 9), o);
