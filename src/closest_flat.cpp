@@ -54,6 +54,21 @@ constexpr double kNewtonGain = 0.01;
 constexpr int kRefinedPasses = 30;
 /// That start's most Gauss–Newton steps (RefineOptions::newton_steps; Step 2's own steps go on from it).
 constexpr int kRefinedNewtonSteps = 30;
+/// On those small problems, in an affine fit (not ClosestFlatOptions::rigid_starts), where the iterations and their
+/// Gauss–Newton steps end above an exact fit but below E_RMS kLongERms, the iterations go on from the best flat under a
+/// longer window, until the energy falls by less than kLongTolerance over kLongWindow of them (at most
+/// kLongIterationsFactor × max_iterations more), and the steps follow again. Few-pose exact rigs cross plateaus
+/// there. Random exact rigs (`hyperskin_bench --exact-rigs 300`, seeds 1–3): seed 3 #197 (4 pieces, 8 affine bones,
+/// 6 poses) was stopped at E_RMS 0.31 after 100 iterations, sat near 0.27 from iteration 300 to 500 and fell to 1.5e-4
+/// by 800; its fit ends at 1.9e-6 instead of 0.29, seed 1 #67 at 1.4e-5 instead of 0.0042, and the dense misses fall
+/// from 10 to 8 (none new), for the same total time (172 s against 175). At 5 % over 100 only seed 1 #67 came back.
+/// A noisy flat sits far above kLongERms (`hyperskin example --noise 0.002`: 3.0–3.4), and a noise-free one at the
+/// floor; near-exact low-noise ones pay (noise 0.0002: 0.34 and 0.32 at H = 6 and 10, 0.10 and 0.33 s → 0.15 and
+/// 0.77 s, for 0.3 % and 5.7 % lower errors).
+constexpr int kLongWindow = 100;
+constexpr double kLongTolerance = 0.01;
+constexpr int kLongIterationsFactor = 10;
+constexpr double kLongERms = 0.5;
 
 /// One iteration of the method `options` chooses: L-BFGS on the plain energy, or the paper's alternation (the global
 /// step, normalised, then the local step), which the weighted energy always uses.
@@ -482,42 +497,56 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     State& current = run.current;
     run.best_flat = current.flat;
     run.best_error = current.error;
-    std::vector<double> objectives = {current.objective};
-    Iteration iterate(solver, options);
     int& iteration = run.iterations;
-    while (iteration < max_iterations && !stop && current.error > floor) {
-      current = iterate(current);
-      ++iteration;
-      objectives.push_back(current.objective);
-      run.history.push_back(current.error);
-      if (current.error < run.best_error) run.best_flat = current.flat, run.best_error = current.error;
-      report(label + (weighted ? "weighted iteration " : "iteration ") + std::to_string(iteration), iteration,
-             current.error);
-      const int k = static_cast<int>(objectives.size()) - 1;
-      if (k >= options.tolerance_window &&
-          objectives[k - options.tolerance_window] - objectives[k] < options.relative_tolerance * objectives[k])
-        break;
-    }
+    // Iterations from `current` (a fresh L-BFGS history), `budget` at most, until the energy falls by less than
+    // `tolerance` of itself over `window` of them.
+    auto iterate_until = [&](int budget, int window, double tolerance) {
+      std::vector<double> objectives = {current.objective};
+      Iteration iterate(solver, options);
+      for (int k = 1; k <= budget && !stop && current.error > floor; ++k) {
+        current = iterate(current);
+        ++iteration;
+        objectives.push_back(current.objective);
+        run.history.push_back(current.error);
+        if (current.error < run.best_error) run.best_flat = current.flat, run.best_error = current.error;
+        report(label + (weighted ? "weighted iteration " : "iteration ") + std::to_string(iteration),
+               iteration + run.newton_steps, current.error);  // (the events' indices count the steps too)
+        if (k >= window && objectives[k - window] - objectives[k] < tolerance * objectives[k]) return;
+      }
+    };
     // Small problems: Gauss–Newton steps from the best flat, where the iterations stopped above an exact fit
     // (detail/flat_newton.h: they converge where the iterations crawl, with few spare equations per vertex).
     const int flat_rows = static_cast<int>(solver.rows().rows());
     const double newton_work = detail::newton_work(n, handles, flat_rows);
-    if (!weighted && !stop && max_iterations > 0 && e_rms(run.best_error) > kExactStart && newton_work > 0 &&
-        newton_work <= kNewtonStepWork && 4 * handles * flat_rows <= kNewtonUnknowns) {
+    auto newton = [&] {
+      if (weighted || stop || !(e_rms(run.best_error) > kExactStart) || newton_work <= 0 ||
+          newton_work > kNewtonStepWork || 4 * handles * flat_rows > kNewtonUnknowns)
+        return;
       State polished = current.flat == run.best_flat ? current : solver.evaluate(run.best_flat, false);
       const int steps = static_cast<int>(std::min<double>(kNewtonSteps, kNewtonWork / newton_work));
+      const int before = run.newton_steps;
       polished = detail::newton_steps(solver, std::move(polished), steps, kNewtonGain, floor,
                                       [&](int step, const State& s) {
                                         run.history.push_back(s.error);
-                                        run.newton_steps = step;
-                                        report(label + "Gauss-Newton step " + std::to_string(step), iteration + step,
-                                               s.error);
+                                        run.newton_steps = before + step;
+                                        report(label + "Gauss-Newton step " + std::to_string(before + step),
+                                               iteration + before + step, s.error);
                                         return !stop;
                                       });
       if (polished.error < run.best_error) {
         run.best_flat = polished.flat, run.best_error = polished.error;
         current = std::move(polished);
       }
+    };
+    iterate_until(max_iterations, options.tolerance_window, options.relative_tolerance);
+    if (max_iterations > 0) newton();
+    // Where they and the steps stopped above an exact fit, on small problems of an affine fit, the iterations go on
+    // from the best flat under the longer window, and the Gauss–Newton steps after them.
+    if (max_iterations > 0 && small && !weighted && !options.rigid_starts && !stop &&
+        !(e_rms(run.best_error) < kExactStart) && e_rms(run.best_error) < kLongERms) {
+      if (!(current.flat == run.best_flat)) current = solver.evaluate(run.best_flat, false);
+      iterate_until(kLongIterationsFactor * max_iterations, kLongWindow, kLongTolerance);
+      newton();
     }
     return run;
   };

@@ -1,7 +1,7 @@
 #pragma once
 /// @file exact_rigs.h
-/// Animations that are exactly linear blend skinning with rigid bones, for the exact-rig tests (issue 17): tubes of
-/// synthetic.h with rigid bones, and several of them side by side as one mesh of separate pieces.
+/// Animations that are exactly linear blend skinning, for the exact-rig tests (issue 17): tubes of synthetic.h with
+/// rigid (or affine) bones, and several of them side by side as one mesh of separate pieces.
 
 #include <hyperskin/synthetic.h>
 
@@ -9,19 +9,26 @@
 
 namespace hyperskin::test {
 
-/// A tube of `handles` rigid bones (synthetic.h) with `rings` rings of 16 vertices.
-inline SyntheticAnimation rigid_tube(int handles, int poses, unsigned seed, int rings, double max_angle = 0.6,
-                                     double cutoff = 0.0) {
+/// A tube of `handles` bones (synthetic.h) with `rings` rings of 16 vertices; `affine`: the size of each bone
+/// transform's non-rigid part (SyntheticOptions::affine; 0 = rigid bones).
+inline SyntheticAnimation tube(int handles, int poses, unsigned seed, int rings, double max_angle, double cutoff,
+                               double affine) {
   SyntheticOptions so;
   so.handles = handles;
   so.poses = poses;
   so.rings = rings;
   so.segments = 16;
-  so.affine = 0.0;
+  so.affine = affine;
   so.seed = seed;
   so.max_angle = max_angle;
   so.weight_cutoff = cutoff;
   return make_synthetic_animation(so);
+}
+
+/// A tube of `handles` rigid bones with `rings` rings of 16 vertices.
+inline SyntheticAnimation rigid_tube(int handles, int poses, unsigned seed, int rings, double max_angle = 0.6,
+                                     double cutoff = 0.0) {
+  return tube(handles, poses, seed, rings, max_angle, cutoff, 0.0);
 }
 
 /// The pieces side by side along y (3 tube radii apart), each with its own bones: one mesh of several components.
@@ -49,12 +56,12 @@ inline Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
   return all;
 }
 
-/// Four rigid tubes of 3, 2, 2 and 2 bones (9 in all) side by side, 12 rings each, weights cut off below 0.05; piece k
-/// has seed first_seed + k.
-inline Animation four_pieces(int poses, unsigned first_seed, double max_angle) {
+/// Four tubes of 3, 2, 2 and 2 bones (9 in all) side by side, 12 rings each, weights cut off below 0.05; piece k
+/// has seed first_seed + k. Rigid bones, or with `affine` > 0 affine ones (tube).
+inline Animation four_pieces(int poses, unsigned first_seed, double max_angle, double affine = 0.0) {
   std::vector<SyntheticAnimation> parts;
   const int bones[4] = {3, 2, 2, 2};
-  for (int k = 0; k < 4; ++k) parts.push_back(rigid_tube(bones[k], poses, first_seed + k, 12, max_angle, 0.05));
+  for (int k = 0; k < 4; ++k) parts.push_back(tube(bones[k], poses, first_seed + k, 12, max_angle, 0.05, affine));
   return side_by_side(parts);
 }
 

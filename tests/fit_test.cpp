@@ -570,6 +570,31 @@ TEST(ExactRig, FourPiecesWithFourPoses) {
   EXPECT_GE(rigid, 3);
 }
 
+// Affine exact rigs with few poses whose Step 2 sits on a plateau where its tolerance stops it (the energy falling by
+// less than 5 % over 10 iterations), and falls to exact later: on small problems the iterations go on from there under
+// a longer window (closest_flat.cpp, kLongWindow), past ClosestFlatOptions::max_iterations. Four pieces of 3, 2, 2
+// and 2 affine bones; before, these three ended at E_RMS 0.098, 0.0010 and 0.0019.
+TEST(ExactRig, AffinePiecesWithFewPosesPastStepTwosPlateaus) {
+  struct Case {
+    int poses;
+    unsigned first_seed;
+    double angle;
+  };
+  int past = 0;
+  for (const Case c : {Case{4, 300, 0.6}, Case{6, 100, 0.6}, Case{6, 700, 1.5}}) {
+    const Animation a = four_pieces(c.poses, c.first_seed, c.angle, 0.1);
+    ASSERT_LE(a.num_vertices() * 3.0 * c.poses * 9, 2e6);  // a small problem
+    FitOptions fo;
+    fo.handles = 9;
+    const FitResult r = fit(a, fo);
+    expect_valid_weights(r.rig.weights);
+    // Exact, after more of Step 2's iterations than max_iterations: only the longer window runs those.
+    past += r.metrics.e_rms < 1e-3 && r.flat_iterations > fo.closest_flat.max_iterations;
+  }
+  // (GCC: 3 of 3, at 1.8e-6, 1.2e-5 and 1.0e-5 after 3138, 746 and 756 iterations.)
+  EXPECT_GE(past, 2);
+}
+
 // Small exact rigs that Step 2's extra starts (ClosestFlatOptions::no_extra_starts) recover: 8-bone tubes of 288
 // vertices, bent up to 1.5 rad, with 10 and with 4 poses. Without them Step 2 went from its best start to a flat far
 // from exact (dense E_RMS 0.79–3.98 on 5 of these 16).

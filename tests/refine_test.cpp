@@ -44,10 +44,11 @@ SyntheticAnimation tube(int handles, double affine, double noise, unsigned seed 
 }
 
 /// Step 3's rig for the animation (no refinement).
-Rig unrefined_rig(const Animation& a, int handles) {
+Rig unrefined_rig(const Animation& a, int handles, bool extra_starts = true) {
   FitOptions o;
   o.handles = handles;
   o.refine.max_iterations = 0;
+  o.closest_flat.no_extra_starts = !extra_starts;
   return fit(a, o).rig;
 }
 
@@ -689,10 +690,12 @@ TEST(RigNewton, SystemIsTheJointSystemWithTheWeightsEliminated) {
 // The Gauss–Newton steps after the passes (RefineOptions::newton_steps), from Step 3's rig of exact rigs of 4
 // separate pieces (9 bones) with 4 poses, bent up to 1.5 rad, where the weights and the motions are strongly coupled:
 // the rigid passes crawl, the steps finish. The affine refinement's steps are only checked to lower the objective.
+// (Step 3's rig from a fit without Step 2's extra starts: with them, Step 2's longer iterations took seed 1's flat
+// so close that its rigid passes ended at E_RMS 9.9e-4, with nothing left for the steps to show.)
 TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
   for (unsigned seed : {1u, 7u}) {
     const Animation a = four_pieces(4, 100 * seed + 7, 1.5);
-    const Rig start = unrefined_rig(a, 9);
+    const Rig start = unrefined_rig(a, 9, false);
     for (bool rigid : {true, false}) {
       RefineOptions o;
       o.rigid = rigid;

@@ -24,7 +24,8 @@ struct ClosestFlatOptions {
   double start_fraction = 0.0;
   /// Iterations run from each candidate start in the automatic choice.
   int start_trial_iterations = 4;
-  /// Most iterations (on all vertices; the coarse levels have as many again each).
+  /// Most iterations (on all vertices; the coarse levels have as many again each). Small problems may go on for up to
+  /// 10 times as many more: see no_extra_starts.
   int max_iterations = 300;
   /// Stop when the energy falls by less than this fraction of itself over `tolerance_window` iterations (the default
   /// stops once an iteration gains less than about 0.5 %). Smaller values keep going for a lower error: with few poses
@@ -72,10 +73,13 @@ struct ClosestFlatOptions {
   /// shorter. No effect without a coarse level. (Not for dense fits: their error falls with the iterations on all
   /// vertices, horse-gallop H=30 0.098 → 0.0933.)
   bool coarse_only = false;
-  /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get two more chances in the automatic
+  /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
   /// choice (fit_closest_flat): a start from a short rigid refinement of the rigid clusters, and the iterations from
-  /// the runner-up start as well. This turns both off. (fit() turns it on for a second fit where that start won and
-  /// the rig is not exact, and keeps the better rig.)
+  /// the runner-up start as well; and without rigid_starts, where the iterations and their Gauss–Newton steps end above
+  /// E_RMS 1e-3 but below 0.5, more iterations under a longer window (until the energy falls by less than 1 % over 100
+  /// of them, at most 10 × max_iterations), where few-pose exact rigs cross plateaus, then the steps again. This
+  /// turns them off. (fit() turns it on for a second fit where that start won and the rig is not exact, and keeps the
+  /// better rig.)
   bool no_extra_starts = false;
 };
 
@@ -87,7 +91,8 @@ inline constexpr std::array kClosestFlatOptions = {
     declare("start_trials", &ClosestFlatOptions::start_trial_iterations, OptionGroup::solver, closed(0, 100),
             "Step 2: iterations run from each candidate start"),
     declare("flat_max_iters", &ClosestFlatOptions::max_iterations, OptionGroup::solver, closed(0, 100000),
-            "Step 2: most iterations"),
+            "Step 2: most iterations (small problems whose flat ends near but not at an exact fit: up to 10 times "
+            "as many more, see --no-extra-starts)"),
     declare("flat_tol", &ClosestFlatOptions::relative_tolerance, OptionGroup::solver, right_open(0, 1),
             "Step 2: stop when the energy falls by less than this fraction over --flat-window iterations"),
     declare("flat_window", &ClosestFlatOptions::tolerance_window, OptionGroup::solver, closed(1, 100),
@@ -111,7 +116,8 @@ inline constexpr std::array kClosestFlatOptions = {
             "with --rigid"),
     declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
             "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from a short rigid "
-            "refinement of the rigid clusters and no iterations from the runner-up start (faster, less robust)"),
+            "refinement of the rigid clusters, no iterations from the runner-up start, and no longer iterations "
+            "where a flat ends near but not at an exact fit (faster, less robust)"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
