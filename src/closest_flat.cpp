@@ -57,14 +57,14 @@ constexpr int kRefinedNewtonSteps = 30;
 /// On those small problems, in an affine fit (not ClosestFlatOptions::rigid_starts), where the iterations and their
 /// Gauss–Newton steps end above an exact fit but below E_RMS kLongERms, the iterations go on from the best flat under a
 /// longer window, until the energy falls by less than kLongTolerance over kLongWindow of them (at most
-/// kLongIterationsFactor × max_iterations more), and the steps follow again. Few-pose exact rigs cross plateaus
-/// there. Random exact rigs (`hyperskin_bench --exact-rigs 300`, seeds 1–3): seed 3 #197 (4 pieces, 8 affine bones,
-/// 6 poses) was stopped at E_RMS 0.31 after 100 iterations, sat near 0.27 from iteration 300 to 500 and fell to 1.5e-4
-/// by 800; its fit ends at 1.9e-6 instead of 0.29, seed 1 #67 at 1.4e-5 instead of 0.0042, and the dense misses fall
-/// from 10 to 8 (none new), for the same total time (172 s against 175). At 5 % over 100 only seed 1 #67 came back.
-/// A noisy flat sits far above kLongERms (`hyperskin example --noise 0.002`: 3.0–3.4), and a noise-free one at the
-/// floor; near-exact low-noise ones pay (noise 0.0002: 0.34 and 0.32 at H = 6 and 10, 0.10 and 0.33 s → 0.15 and
-/// 0.77 s, for 0.3 % and 5.7 % lower errors).
+/// kLongIterationsFactor × max_iterations more), and the steps follow again. Few-pose exact rigs cross plateaus there.
+/// Random exact rigs (`hyperskin_bench --exact-rigs 300`, seeds 1–3): seed 3 #197 (4 pieces, 8 affine bones, 6 poses)
+/// was stopped at E_RMS 0.31 after 100 iterations, sat near 0.27 from iteration 300 to 500 and fell to 1.5e-4 by 800;
+/// its fit ends at 1.9e-6 instead of 0.29, seed 1 #67 at 1.4e-5 instead of 0.0042, and the dense misses fall from 10 to
+/// 8 (none new), for the same total time (172 s against 175). (A first version in place of the tolerance's stop, at 5 %
+/// over 100: only seed 1 #67.) A noisy flat sits far above kLongERms (`hyperskin example --noise 0.002`: 3.0–3.4), and
+/// a noise-free one at the floor; near-exact low-noise ones pay (noise 0.0002: 0.34 and 0.32 at H = 6 and 10, 0.10 and
+/// 0.33 s → 0.15 and 0.77 s, for 0.3 % and 5.7 % lower errors).
 constexpr int kLongWindow = 100;
 constexpr double kLongTolerance = 0.01;
 constexpr int kLongIterationsFactor = 10;

@@ -570,28 +570,30 @@ TEST(ExactRig, FourPiecesWithFourPoses) {
   EXPECT_GE(rigid, 3);
 }
 
-// Affine exact rigs with few poses whose Step 2 sits on a plateau where its tolerance stops it (the energy falling by
-// less than 5 % over 10 iterations), and falls to exact later: on small problems the iterations go on from there under
-// a longer window (closest_flat.cpp, kLongWindow), past ClosestFlatOptions::max_iterations. Four pieces of 3, 2, 2
-// and 2 affine bones; before, these three ended at E_RMS 0.098, 0.0010 and 0.0019.
+// Affine exact rigs with few poses whose Step 2 sits on plateaus where its tolerance stops it, and falls to exact
+// later: on small problems the iterations go on from there under a longer window (closest_flat.cpp, kLongWindow),
+// past ClosestFlatOptions::max_iterations. Four pieces of 3, 2, 2 and 2 affine bones, 6 poses. At the default
+// tolerance (5 % over 10 iterations) which of them stop on a plateau moves with rounding (three that did in GCC's
+// build, at E_RMS 0.098, 0.0010 and 0.0019, were exact within 300 iterations in clang's sanitized build), so here
+// the tolerance is 50 %: every one stops early, above E_RMS 1e-3 (0.0034–0.016 in GCC's build).
 TEST(ExactRig, AffinePiecesWithFewPosesPastStepTwosPlateaus) {
-  struct Case {
-    int poses;
-    unsigned first_seed;
-    double angle;
-  };
   int past = 0;
-  for (const Case c : {Case{4, 300, 0.6}, Case{6, 100, 0.6}, Case{6, 700, 1.5}}) {
-    const Animation a = four_pieces(c.poses, c.first_seed, c.angle, 0.1);
-    ASSERT_LE(a.num_vertices() * 3.0 * c.poses * 9, 2e6);  // a small problem
+  for (unsigned seed : {1u, 2u, 4u}) {
+    const Animation a = four_pieces(6, 100 * seed, 0.6, 0.1);
+    ASSERT_LE(a.num_vertices() * 3.0 * 6 * 9, 2e6);  // a small problem
     FitOptions fo;
     fo.handles = 9;
+    fo.closest_flat.relative_tolerance = 0.5;
     const FitResult r = fit(a, fo);
     expect_valid_weights(r.rig.weights);
+    std::printf("seeds %u+: E_RMS %.3g (flat %.3g) after %d iterations\n", 100 * seed, r.metrics.e_rms, r.flat_e_rms,
+                r.flat_iterations);
     // Exact, after more of Step 2's iterations than max_iterations: only the longer window runs those.
     past += r.metrics.e_rms < 1e-3 && r.flat_iterations > fo.closest_flat.max_iterations;
   }
-  // (GCC: 3 of 3, at 1.8e-6, 1.2e-5 and 1.0e-5 after 3138, 746 and 756 iterations.)
+  // (GCC: 3 of 3, at 1.2e-5, 1.1e-5 and 1.0e-5 after 722, 416 and 531 iterations; clang's sanitized build: 2, the
+  // third at 0.083 after 1141. Without the longer window none can pass: 0.011, 5.5e-4 and 0.0069 in GCC's build,
+  // after 89, 227 and 122 iterations.)
   EXPECT_GE(past, 2);
 }
 
