@@ -575,7 +575,7 @@ TEST(ExactRig, FourPiecesWithFourPoses) {
 // past ClosestFlatOptions::max_iterations. Four pieces of 3, 2, 2 and 2 affine bones, 6 poses. At the default
 // tolerance (5 % over 10 iterations) which of them stop on a plateau moves with rounding (three that did in GCC's
 // build, at E_RMS 0.098, 0.0010 and 0.0019, were exact within 300 iterations in clang's sanitized build), so here
-// the tolerance is 50 %: every one stops early, above E_RMS 1e-3 (0.0034–0.016 in GCC's build).
+// the tolerance is 50 %: every one's iterations stop early, short of exact (after 89, 227 and 122 in GCC's build).
 TEST(ExactRig, AffinePiecesWithFewPosesPastStepTwosPlateaus) {
   int past = 0;
   for (unsigned seed : {1u, 2u, 4u}) {
