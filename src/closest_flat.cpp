@@ -518,11 +518,13 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     // (detail/flat_newton.h: they converge where the iterations crawl, with few spare equations per vertex).
     const int flat_rows = static_cast<int>(solver.rows().rows());
     const double newton_work = detail::newton_work(n, handles, flat_rows);
+    // The best flat's state: the current one where that is it, else evaluated again.
+    auto best_state = [&] { return current.flat == run.best_flat ? current : solver.evaluate(run.best_flat, false); };
     auto newton = [&] {
       if (weighted || stop || !(e_rms(run.best_error) > kExactStart) || newton_work <= 0 ||
           newton_work > kNewtonStepWork || 4 * handles * flat_rows > kNewtonUnknowns)
         return;
-      State polished = current.flat == run.best_flat ? current : solver.evaluate(run.best_flat, false);
+      State polished = best_state();
       const int steps = static_cast<int>(std::min<double>(kNewtonSteps, kNewtonWork / newton_work));
       const int before = run.newton_steps;
       polished = detail::newton_steps(solver, std::move(polished), steps, kNewtonGain, floor,
@@ -544,7 +546,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     // from the best flat under the longer window, and the Gauss–Newton steps after them.
     if (max_iterations > 0 && small && !weighted && !options.rigid_starts && !stop &&
         !(e_rms(run.best_error) < kExactStart) && e_rms(run.best_error) < kLongERms) {
-      if (!(current.flat == run.best_flat)) current = solver.evaluate(run.best_flat, false);
+      current = best_state();
       iterate_until(kLongIterationsFactor * max_iterations, kLongWindow, kLongTolerance);
       newton();
     }
