@@ -26,8 +26,18 @@ constexpr int kSpanRounds = 50;
 /// With a limit K: the passes that place the handles first are max_iterations / kPlacementShare at most.
 constexpr int kPlacementShare = 4;
 /// With a limit K: the weight step chooses each vertex's K handles on the first kFirstSelections passes of the
-/// limited phase and on every kSelectionPeriod-th after them; the others keep the supports (Refiner::weights).
-constexpr int kFirstSelections = 5, kSelectionPeriod = 3;
+/// limited phase and on every kSelectionPeriod-th after them; the others keep the supports (Refiner::weights). After
+/// the first ones, the stop compares whole periods (a choice and the passes that keep its supports): the passes stop
+/// where one period lowered the objective by less than kSelectionPeriod × relative_tolerance of itself, the same rate
+/// per pass as elsewhere. Tested pass by pass, the last passes that keep the supports (which converge towards the
+/// best rig on those supports) stopped the limited phase where the next choice still gained (pcow `--rigid -K 4`
+/// after 60 of its 100 passes). Measured (median of 3, interleaved, 2 threads) against the twenty-eighth session's
+/// period of 3 with the stop pass by pass: horse-gallop H=30 `--rigid -K 4` E_RMS 1.1302 → 1.1170 (2.39 → 2.45 s),
+/// `-K 8` 0.7526 → 0.7502 (3.96 → 3.52 s), pcow H=18 `-K 4` 5.351 → 5.257 (1.18 → 1.30 s), `-K 8` 4.528 → 4.500
+/// (1.25 → 1.36 s), cat-poses H=25 `-K 4` 2.373 → 2.356 (1.54 → 1.63 s). Every 5th pass with the stop pass by pass
+/// stopped early (horse-gallop `-K 8` 0.789; the twenty-second session); every 3rd with the periods' stop ran longer
+/// for less (horse-gallop `-K 4` 1.112 in 100 passes, pcow `-K 4` 5.309 in 73).
+constexpr int kFirstSelections = 5, kSelectionPeriod = 5;
 /// Differences that the Anderson-accelerated passes keep.
 constexpr int kAndersonMemory = 3;
 /// The Gauss–Newton steps after the passes (RefineOptions::newton_steps) run on small problems (detail::small_problem)
@@ -201,22 +211,25 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
   //   else for the pass's own (one more weight step; the history goes on, as in Peng et al.: measured on
   //   horse-gallop H=30 rigid K=4 and K=8, E_RMS 1.127 and 0.761 against 1.153 and 0.770 with a fresh history).
   // With a limit K, the weight step chooses every vertex's K handles only on every kSelectionPeriod-th pass (and the
-  // first kFirstSelections); the passes between keep the supports and re-solve the weights on them.
+  // first kFirstSelections); the passes between keep the supports and re-solve the weights on them, and only a pass
+  // that chooses tests the stop, over the whole period since the last choice.
   enum class Acceleration { extrapolation, anderson };
   double step = 1.2;
+  // `choosing`: the passes under the limit K, which choose the supports only now and then.
   auto run_passes = [&](int budget, std::vector<double>& history, Acceleration acceleration, const char* name,
-                        int first) {
+                        int first, bool choosing) {
     double current = objective;
     history.push_back(current);
     int passes = 0;
     detail::Anderson anderson(kAndersonMemory);
+    double at_choice = current;  // with a limit K: the objective after the last pass that chose the supports
     for (int it = 1; it <= budget && !stop && !refiner->exact(current); ++it) {  // (none once the fit is exact)
       auto before = std::make_unique<Refiner>(*refiner);
       if (options.rigid)
         refiner->rigid_transforms();
       else
         refiner->affine_transforms();
-      const bool keep_supports = it > kFirstSelections && it % kSelectionPeriod != 0;
+      const bool keep_supports = choosing && it > kFirstSelections && it % kSelectionPeriod != 0;
       double next = 0;
       bool accelerated = false;
       if (acceleration == Acceleration::anderson) {
@@ -249,7 +262,7 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
       // Not after a pass that chose the supports again: `before` has the old ones, so the line through both states
       // mostly leads nowhere (horse-gallop H=30 `--rigid -K 4`: 21 of 24 rejected, objectives up to 78 % above the
       // pass's, each rejection halving the step of the passes after it; the same error per pass without them).
-      const bool chose_supports = limited && !keep_supports;
+      const bool chose_supports = choosing && !keep_supports;
       if (acceleration == Acceleration::extrapolation && !chose_supports) {  // `before` becomes the extrapolated state
         before->extrapolate_past(*refiner, step);
         const double tried = before->objective();
@@ -263,7 +276,12 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
       }
       history.push_back(next);
       report(std::string(name) + std::to_string(first + it), first + it, next);
-      const bool converged = current - next <= options.relative_tolerance * next;
+      bool converged = current - next <= options.relative_tolerance * next;
+      if (choosing) {  // after the first choices, whole periods
+        if (it > kFirstSelections)
+          converged = !keep_supports && at_choice - next <= kSelectionPeriod * options.relative_tolerance * next;
+        if (!keep_supports) at_choice = next;
+      }
       current = next;
       if (converged) break;
     }
@@ -274,7 +292,7 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
   int passes = 0;
   if (limited) {
     passes = run_passes(options.max_iterations / kPlacementShare, result.placement_history, Acceleration::anderson,
-                        "placing the handles: pass ", 0);
+                        "placing the handles: pass ", 0, false);
     // Then the limit, from the better of two starts: the current transforms, and rigid motions re-fitted to the
     // clusters of the vertices' largest weights. Measured on horse-gallop H=30 K=4: rigid, after 20 placement passes,
     // E_RMS 2.27 against 2.49 at the start and 1.23 after 30 more passes; affine (whose dense transforms are Step 3's
@@ -292,7 +310,8 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
   }
   passes +=
       run_passes(options.max_iterations - passes, result.history,
-                 options.rigid && !limited ? Acceleration::anderson : Acceleration::extrapolation, "pass ", passes);
+                 options.rigid && !limited ? Acceleration::anderson : Acceleration::extrapolation, "pass ", passes,
+                 limited);
   // Gauss–Newton steps where the passes crawl (RefineOptions::newton_steps), with Levenberg–Marquardt damping.
   const bool rigid = options.rigid;
   const bool newton = options.newton_steps > 0 && options.smoothness == 0 && !options.solve_rest &&

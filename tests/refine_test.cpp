@@ -357,6 +357,41 @@ TEST(Refine, RigidTransformsAreRotationsAndPassesAreMonotone) {
   EXPECT_LE(max_nonzeros(r.rig.weights), 2);
 }
 
+// Under a limit K the supports are chosen on the first 5 limited passes and on every 5th after them, and only such a
+// pass ends the passes, where the 5 since the last choice gained less than 5 × relative_tolerance (refine.cpp,
+// kSelectionPeriod): the passes that keep the supports converge towards the best rig on them, and stopping on one of
+// them (as before, on any pass that gained less than the tolerance) cut the limited phase short.
+TEST(Refine, LimitedPassesStopOnlyAfterAChoiceAndAWholePeriodsSmallGain) {
+  constexpr int kPeriod = 5;
+  int stopped_by_the_rule = 0;
+  for (unsigned seed : {1u, 2u, 3u, 4u}) {
+    const SyntheticAnimation s = tube(5, 0.0, 2e-3, seed);
+    const Rig start = unrefined_rig(s.animation, 5);
+    for (bool rigid : {true, false}) {
+      RefineOptions o;
+      o.rigid = rigid;
+      o.max_influences = 2;
+      o.max_iterations = 400;  // 100 placing the handles, then at most 300 under the limit: the tolerance ends them
+      const RefineResult r = refine_rig(s.animation, start, o);
+      const std::vector<double>& h = r.history;  // h[k]: the objective after limited pass k, h[0] its start
+      const int passes = static_cast<int>(h.size()) - 1;
+      SCOPED_TRACE("seed " + std::to_string(seed) + (rigid ? " rigid" : " affine") + ", " + std::to_string(passes) +
+                   " limited passes");
+      expect_monotone(h);
+      ASSERT_LT(passes, 300);
+      if (h[passes] == h[passes - 1]) continue;  // (a pass that rounding made a hair worse, undone: a stop anywhere)
+      ASSERT_TRUE(passes <= kPeriod || passes % kPeriod == 0);
+      if (passes <= kPeriod) continue;
+      EXPECT_LE(h[passes - kPeriod] - h[passes], kPeriod * o.relative_tolerance * h[passes]);
+      // Every earlier period gained more.
+      for (int c = 2 * kPeriod; c < passes; c += kPeriod)
+        EXPECT_GT(h[c - kPeriod] - h[c], kPeriod * o.relative_tolerance * h[c]) << "the period ending at pass " << c;
+      ++stopped_by_the_rule;
+    }
+  }
+  EXPECT_GE(stopped_by_the_rule, 4);  // (GCC: all 8, after 10 to 20 limited passes; not at the first 5)
+}
+
 // The start from spread clusters is the k-means that Step 2's start from rigid clusters ran: handed over, the
 // refinement takes it and ends exactly where it would have; bad clusters handed over show that it does take them.
 TEST(Refine, TheSpreadStartTakesOverStepTwosKMeans) {

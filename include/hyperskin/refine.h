@@ -18,11 +18,14 @@
 /// lengthened by an adaptive factor and projected back onto the constraints, kept where it beats the pass).
 /// With max_influences = K, the first quarter of the passes place the handles without the limit (a sparse limit
 /// from the start locks the handles in early), then the limit applies; each phase is monotone on its own. In the
-/// limited phase the K handles of every vertex are chosen on its first 5 passes and every third one after them; the
+/// limited phase the K handles of every vertex are chosen on its first 5 passes and every fifth one after them; the
 /// passes between keep each vertex's support and solve its weights on it (a choice costs a dozen QPs per vertex;
-/// re-solving on the support one small one). Measured alone (one run each, `--rigid`, the seventeenth session's
-/// passes otherwise): horse-gallop H=30 K=4 E_RMS 1.140 against 1.163 in 82 % of the refinement's time, K=8 0.798
-/// against 0.810 in 66 %, pcow H=18 K=4 5.338 against 5.354 in 87 %.
+/// re-solving on the support one small one). After the first 5, the stop compares whole periods: the passes end where
+/// the 5 since the last choice lowered the objective by less than 5 × relative_tolerance of itself (the passes that
+/// keep the supports converge towards the best rig on them, so one of them gaining little says nothing of the next
+/// choice). Measured (median of 3, 2 threads) against every third pass with the stop pass by pass: horse-gallop H=30
+/// `--rigid -K 4` E_RMS 1.117 against 1.130, `-K 8` 0.7502 against 0.7526, pcow H=18 `-K 4` 5.257 against 5.351,
+/// in 89–113 % of the time.
 
 #include <hyperskin/options.h>
 #include <hyperskin/progress.h>
@@ -78,7 +81,8 @@ inline constexpr std::array kRefineOptions = {
     declare("refine_iters", &RefineOptions::max_iterations, OptionGroup::solver, closed(0, 100000),
             "Refinement: most passes after Step 3 (0 = none: Step 3's rig, as in the paper)"),
     declare("refine_tol", &RefineOptions::relative_tolerance, OptionGroup::solver, right_open(0, 1),
-            "Refinement: stop when a pass lowers the error by less than this fraction"),
+            "Refinement: stop when a pass lowers the error by less than this fraction (with a limit K: when the 5 "
+            "passes since the supports were last chosen lower it by less than 5 times it)"),
     declare("max_influences", &RefineOptions::max_influences, OptionGroup::engine, closed(0),
             "At most K non-zero weights per vertex (game engines take 4 or 8; 0 or K >= H: no limit)"),
     declare("rigid", &RefineOptions::rigid, OptionGroup::engine, any_value(),
