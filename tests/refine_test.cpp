@@ -378,6 +378,7 @@ TEST(Refine, LimitedPassesStopOnlyAfterAChoiceAndAWholePeriodsSmallGain) {
       SCOPED_TRACE("seed " + std::to_string(seed) + (rigid ? " rigid" : " affine") + ", " + std::to_string(passes) +
                    " limited passes");
       expect_monotone(h);
+      ASSERT_GE(passes, 1);  // (noisy: not exact at the start)
       ASSERT_LT(passes, 300);
       if (h[passes] == h[passes - 1]) continue;  // (a pass that rounding made a hair worse, undone: a stop anywhere)
       ASSERT_TRUE(passes <= kPeriod || passes % kPeriod == 0);
