@@ -276,12 +276,12 @@ RefineResult detail::refine_rig(const Animation& animation, const Rig& start, co
       }
       history.push_back(next);
       report(std::string(name) + std::to_string(first + it), first + it, next);
-      bool converged = current - next <= options.relative_tolerance * next;
-      if (choosing) {  // after the first choices, whole periods
-        if (it > kFirstSelections)
-          converged = !keep_supports && at_choice - next <= kSelectionPeriod * options.relative_tolerance * next;
-        if (!keep_supports) at_choice = next;
-      }
+      // (Under the limit, after the first choices: whole periods, tested where a pass chose.)
+      const bool converged =
+          choosing && it > kFirstSelections
+              ? !keep_supports && at_choice - next <= kSelectionPeriod * options.relative_tolerance * next
+              : current - next <= options.relative_tolerance * next;
+      if (!keep_supports) at_choice = next;
       current = next;
       if (converged) break;
     }

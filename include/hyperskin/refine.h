@@ -25,7 +25,7 @@
 /// keep the supports converge towards the best rig on them, so one of them gaining little says nothing of the next
 /// choice). Measured (median of 3, 2 threads) against every third pass with the stop pass by pass: horse-gallop H=30
 /// `--rigid -K 4` E_RMS 1.117 against 1.130, `-K 8` 0.7502 against 0.7526, pcow H=18 `-K 4` 5.257 against 5.351,
-/// in 89–113 % of the time.
+/// in 89–113 % of the time (the bench, median of 3: pcow `-K 4` in 124–142 %, its 85 passes against 60).
 
 #include <hyperskin/options.h>
 #include <hyperskin/progress.h>
