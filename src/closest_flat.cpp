@@ -37,6 +37,18 @@ constexpr int kClusterRounds = 20;
 /// recovered).
 constexpr double kExactStart = 1e-3;
 
+/// A rigid refinement's Step 2 (rigid_starts with coarse_only, as fit() sets them) where 4H < 3P keeps the best
+/// start's flat, with no iterations, where that start is above this E_RMS: far from any exact rig. The refinement
+/// takes from the flat only two of its three starts (the flat's rigid points, and the largest weights of Step 3's
+/// simplex around it); the third, spread clusters of the trajectories, does not read the flat and wins on the shared
+/// animations with or without the iterations. An exact rig's best start is near exact: at most E_RMS 7.2e-4 in the
+/// 682 calls with 4H < 3P of `hyperskin_bench --exact-rigs 300`, seeds 1–3 (3 calls were above this bar), whose 2029
+/// fits all end as before. Without the bar (no iterations wherever 4H < 3P) 98 rigid fits there ended otherwise (73
+/// higher), up to E_RMS 4.7e-4 from 1.8e-5; without 4H < 3P as well (every rigid fit above the bar), 3 missed 1e-3
+/// in seed 1 alone. Measured (bench, median of 3, the same E_RMS to 5 digits): Step 2 of horse-gallop H=30 `--rigid
+/// -K 4` 0.48 → 0.12 s (its coarse level's best start at E_RMS 0.22), pcow H=18 0.46 → 0.34 s (2.35).
+constexpr double kStartsOnlyERms = 0.05;
+
 /// Gauss–Newton steps after the iterations (detail/flat_newton.h), on small problems only: where one step's normal
 /// matrix costs at most kNewtonStepWork multiply-adds (newton_work) and has at most kNewtonUnknowns rows (18 MB), at
 /// most kNewtonSteps of them and kNewtonWork multiply-adds in all; each step must remove at least a fraction
@@ -479,11 +491,14 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   }
 
   // The main iteration, until the objective stalls over a window of iterations (none above the innermost coarse
-  // level with coarse_only). The flat kept is the one with the lowest plain error seen (the weighted objective can
-  // fall while the plain error rises).
+  // level with coarse_only, and none at all for a rigid refinement's Step 2 far from any exact rig: kStartsOnlyERms).
+  // The flat kept is the one with the lowest plain error seen (the weighted objective can fall while the plain error
+  // rises).
   // An exact fit: below this the energy is rounding noise (the local step evaluates it as zᵀQz − 2ℓᵀz + |v'|²).
   const double floor = 1e-15 * solver.target_energy();
-  const int max_iterations = options.coarse_only && !picked.empty() ? 0 : options.max_iterations;
+  const bool starts_only = options.coarse_only && options.rigid_starts && picked.empty() &&
+                           !rigid_starts_need_pca(handles, P) && !(e_rms(start.state.error) <= kStartsOnlyERms);
+  const int max_iterations = (options.coarse_only && !picked.empty()) || starts_only ? 0 : options.max_iterations;
   struct Run {
     State current;
     Eigen::MatrixXd best_flat;  // (only the flat: its coordinates are 8·H·N bytes)

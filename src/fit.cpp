@@ -281,14 +281,17 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
         (constrained ? " (with dense weights; not checked for rigid bones, an influence limit or smoothness)" : ""));
   }
   step2.bones_flat = Eigen::MatrixXd();
-  relay(Progress{"closest_flat",
-                 "flat fitted: " + std::to_string(step2.iterations) + " iterations" +
-                     (step2.coarse_iterations > 0 ? " (after " + std::to_string(step2.coarse_iterations) + " coarse)"
-                                                  : "") +
-                     (step2.newton_steps > 0 ? " and " + std::to_string(step2.newton_steps) + " Gauss-Newton step" +
-                                                   (step2.newton_steps > 1 ? "s" : "")
-                                             : ""),
-                 step2.iterations, result.flat_e_rms, result.seconds_closest_flat, true});
+  const bool no_iterations = step2.iterations == 0 && step2.coarse_iterations == 0 && step2.newton_steps == 0;
+  relay(Progress{
+      "closest_flat",
+      no_iterations
+          ? "flat of the best start (no iterations)"
+          : "flat fitted: " + std::to_string(step2.iterations) + " iterations" +
+                (step2.coarse_iterations > 0 ? " (after " + std::to_string(step2.coarse_iterations) + " coarse)" : "") +
+                (step2.newton_steps > 0 ? " and " + std::to_string(step2.newton_steps) + " Gauss-Newton step" +
+                                              (step2.newton_steps > 1 ? "s" : "")
+                                        : ""),
+      step2.iterations, result.flat_e_rms, result.seconds_closest_flat, true});
 
   t = std::chrono::steady_clock::now();
   int sweeps = 0;

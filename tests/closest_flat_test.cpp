@@ -469,6 +469,43 @@ TEST(ClosestFlat, CoarseOnlyIteratesOnTheCoarseLevelAlone) {
   EXPECT_EQ(small_coarse.flat, small_plain.flat);
 }
 
+// A rigid refinement's Step 2 (rigid_starts with coarse_only, as fit() sets them) with 4H < 3P keeps the best start's
+// flat where that start is far from any exact rig (above E_RMS 0.05), and iterates as before where it is near one.
+TEST(ClosestFlat, RigidFitsKeepTheBestStartFarFromAnExactRig) {
+  ClosestFlatOptions o;
+  o.rigid_starts = true;
+  o.coarse_only = true;
+  const Eigen::MatrixXd none;
+  const Eigen::VectorXd no_errors;
+  auto e_rms = [](const Animation& a, const ClosestFlatResult& r) {
+    return e_rms_from_squared_error(r.squared_error, a.num_vertices(), a.num_poses(), bounding_box_diagonal(a.rest));
+  };
+  // 8 bones, 40 poses (4H = 32 < 3P = 120), 4800 vertices (a coarse level of 2000).
+  const SyntheticAnimation far = eight_bone_tube(200, 1e-4);
+  ASSERT_FALSE(rigid_starts_need_pca(8, far.animation.num_poses()));
+  const ClosestFlatResult kept = fit_closest_flat(far.animation, none, no_errors, 8, o);
+  EXPECT_EQ(kept.coarse_iterations, 0);
+  EXPECT_EQ(kept.iterations, 0);
+  EXPECT_GT(e_rms(far.animation, kept), 0.05);
+  // Without coarse_only the iterations run and lower it.
+  o.coarse_only = false;
+  const ClosestFlatResult iterated = fit_closest_flat(far.animation, none, no_errors, 8, o);
+  EXPECT_GT(iterated.coarse_iterations, 0);
+  EXPECT_LT(iterated.squared_error, kept.squared_error);
+  o.coarse_only = true;
+
+  // Less noise: the best start is within E_RMS 0.05, and the coarse level iterates.
+  const SyntheticAnimation near = eight_bone_tube(200, 1e-5);
+  const ClosestFlatResult near_fit = fit_closest_flat(near.animation, none, no_errors, 8, o);
+  EXPECT_GT(near_fit.coarse_iterations, 0);
+  EXPECT_LT(e_rms(near.animation, near_fit), 0.05);
+
+  // An exact rig's flat is still exact.
+  const SyntheticAnimation exact = eight_bone_tube(200, 0.0);
+  EXPECT_LT(fit_closest_flat(exact.animation, none, no_errors, 8, o).squared_error,
+            1e-12 * exact.animation.poses.squaredNorm());
+}
+
 TEST(ClosestFlat, RejectsBadArguments) {
   const SyntheticAnimation s = noisy_tube(0.0);
   const VertexTransformsResult t = estimate_vertex_transforms(s.animation);

@@ -70,8 +70,10 @@ struct ClosestFlatOptions {
   /// flat, with no iterations on the levels above it. fit() sets it for a rigid refinement, which takes from the flat
   /// only a start: measured on horse-gallop H=30, cat-poses H=25 and a 10008-vertex, 175-pose animation H=40 with
   /// `--rigid -K 4` (median of 3, with SimplexOptions::coarse_only), the same rigs with Step 2 0.14, 0.13 and 0.54 s
-  /// shorter. No effect without a coarse level. (Not for dense fits: their error falls with the iterations on all
-  /// vertices, horse-gallop H=30 0.098 → 0.0933.)
+  /// shorter. Without a coarse level, it changes nothing by itself. (Not for dense fits: their error falls with the
+  /// iterations on all vertices, horse-gallop H=30 0.098 → 0.0933.) With rigid_starts as well (a rigid refinement's
+  /// Step 2), where 4H < 3P and the best start is above E_RMS 0.05 (far from any exact rig), there are no iterations
+  /// at all: the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
   bool coarse_only = false;
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
   /// choice (fit_closest_flat): a start from a short rigid refinement of the rigid clusters, and the iterations from
@@ -112,8 +114,9 @@ inline constexpr std::array kClosestFlatOptions = {
             "Step 2: only the starts made of rigid motions (rigid clusters, the trajectories' blend structure; PCA "
             "only where neither applies or the trajectories may be an exact rig's); always with --rigid"),
     declare("flat_coarse_only", &ClosestFlatOptions::coarse_only, OptionGroup::solver, any_value(),
-            "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; always "
-            "with --rigid"),
+            "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; with "
+            "--rigid-starts, where 4H < 3P and the best start is above E_RMS 0.05, keep that start's flat (no "
+            "iterations); always with --rigid"),
     declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
             "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from a short rigid "
             "refinement of the rigid clusters, no iterations from the runner-up start, and no longer iterations "
