@@ -37,16 +37,18 @@ constexpr int kClusterRounds = 20;
 /// recovered).
 constexpr double kExactStart = 1e-3;
 
-/// A rigid refinement's Step 2 (rigid_starts with coarse_only, as fit() sets them) where 4H < 3P keeps the best
-/// start's flat, with no iterations, where that start is above this E_RMS: far from any exact rig. The refinement
-/// takes from the flat only two of its three starts (the flat's rigid points, and the largest weights of Step 3's
-/// simplex around it); the third, spread clusters of the trajectories, does not read the flat and wins on the shared
-/// animations with or without the iterations. An exact rig's best start is near exact: at most E_RMS 7.2e-4 in the
-/// 682 calls with 4H < 3P of `hyperskin_bench --exact-rigs 300`, seeds 1–3 (3 calls were above this bar), whose 2029
-/// fits all end as before. Without the bar (no iterations wherever 4H < 3P) 98 rigid fits there ended otherwise (73
-/// higher), up to E_RMS 4.7e-4 from 1.8e-5; without 4H < 3P as well (every rigid fit above the bar), 3 missed 1e-3
-/// in seed 1 alone. Measured (bench, median of 3, the same E_RMS to 5 digits): Step 2 of horse-gallop H=30 `--rigid
-/// -K 4` 0.48 → 0.12 s (its coarse level's best start at E_RMS 0.22), pcow H=18 0.46 → 0.34 s (2.35).
+/// A rigid refinement's Step 2 (rigid_starts with coarse_only, as fit() sets them) keeps the best start's flat, with
+/// no iterations, where that start is above this E_RMS (far from any exact rig) and the trajectories rule out an exact
+/// rig as far as rigid_starts tells (4H < 3P and no fewer than 4H dimensions; elsewhere the PCA starts run too). The
+/// refinement takes from the flat only two of its three starts (the flat's rigid points, and the largest weights of
+/// Step 3's simplex around it); the third, spread clusters of the trajectories, does not read the flat and wins on
+/// the shared animations with or without the iterations. An exact rig's best start is near exact: of the 682 calls
+/// with 4H < 3P in `hyperskin_bench --exact-rigs 300`, seeds 1–3, 679 were at most E_RMS 7.2e-4 and 3 above this bar
+/// (up to 38.6), and all 2029 fits end as before. Without the bar (no iterations wherever 4H < 3P) 98 rigid fits
+/// there ended otherwise (73 higher), up to E_RMS 4.7e-4 from 1.8e-5; without 4H < 3P as well (every rigid fit above
+/// the bar), 3 missed 1e-3 in seed 1 alone. Measured (bench, median of 3, the same E_RMS to 5 digits): Step 2 of
+/// horse-gallop H=30 `--rigid -K 4` 0.48 → 0.12 s (its coarse level's best start at E_RMS 0.22), pcow H=18
+/// 0.46 → 0.34 s (2.35).
 constexpr double kStartsOnlyERms = 0.05;
 
 /// Gauss–Newton steps after the iterations (detail/flat_newton.h), on small problems only: where one step's normal
@@ -335,6 +337,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     report("coarse flat on all vertices", -1, start.state.error);
     return start;
   };
+  bool fewer_dimensions = false;  // the trajectories span fewer than 4H dimensions (the blend starts find out)
   auto pca_start = [&]() -> Start {
     // PCA of the best-fitted fraction of the vertices; automatic = the best of several after a few iterations.
     std::vector<int> order(vertex_errors.size());  // vertices by increasing Step-1 residual
@@ -456,6 +459,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // trajectories, too few for its blend structure. Where nothing came of them and they lack dimensions, the
       // trajectories with the homogeneous row appended (detail/flat_start.h) hold all 4.
       if (!stop && !blend_starts(false) && rank_deficient && !stop) blend_starts(true);
+      fewer_dimensions = rank_deficient;
       // With rigid_starts, the PCA starts as well wherever the trajectories do not rule out an exact rig of H bones
       // (4H ≥ 3P, or fewer than 4H dimensions: see ClosestFlatOptions::rigid_starts). There the starts above missed
       // exact rigs that a PCA start finds: a bone that moves in a few poses only or little, several pieces with few
@@ -497,7 +501,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
   // An exact fit: below this the energy is rounding noise (the local step evaluates it as zᵀQz − 2ℓᵀz + |v'|²).
   const double floor = 1e-15 * solver.target_energy();
   const bool starts_only = options.coarse_only && options.rigid_starts && picked.empty() &&
-                           !rigid_starts_need_pca(handles, P) && !(e_rms(start.state.error) <= kStartsOnlyERms);
+                           !rigid_starts_need_pca(handles, P) && !fewer_dimensions &&
+                           !(e_rms(start.state.error) <= kStartsOnlyERms);
   const int max_iterations = (options.coarse_only && !picked.empty()) || starts_only ? 0 : options.max_iterations;
   struct Run {
     State current;
@@ -568,7 +573,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     return run;
   };
   Run run = converge(std::move(start.state), "");
-  if (second && !stop && !(e_rms(run.best_error) < kExactStart)) {
+  if (second && !stop && !starts_only && !(e_rms(run.best_error) < kExactStart)) {  // (none: no better than the best)
     Run other = converge(std::move(second->state), "runner-up start: ");
     const bool better = other.best_error < run.best_error;
     report(std::string("runner-up start (") + second->kind + ") " + (better ? "kept" : "dropped"), -1,

@@ -470,7 +470,8 @@ TEST(ClosestFlat, CoarseOnlyIteratesOnTheCoarseLevelAlone) {
 }
 
 // A rigid refinement's Step 2 (rigid_starts with coarse_only, as fit() sets them) with 4H < 3P keeps the best start's
-// flat where that start is far from any exact rig (above E_RMS 0.05), and iterates as before where it is near one.
+// flat where that start is far from any exact rig (above E_RMS 0.05), with or without a coarse level, and iterates as
+// before where it is near one, or where 4H ≥ 3P.
 TEST(ClosestFlat, RigidFitsKeepTheBestStartFarFromAnExactRig) {
   ClosestFlatOptions o;
   o.rigid_starts = true;
@@ -504,6 +505,27 @@ TEST(ClosestFlat, RigidFitsKeepTheBestStartFarFromAnExactRig) {
   const SyntheticAnimation exact = eight_bone_tube(200, 0.0);
   EXPECT_LT(fit_closest_flat(exact.animation, none, no_errors, 8, o).squared_error,
             1e-12 * exact.animation.poses.squaredNorm());
+
+  // Without a coarse level (288 vertices) the best start is kept as well.
+  const SyntheticAnimation small = eight_bone_tube(12, 1e-4);
+  ASSERT_TRUE(coarse_vertices(small.animation.num_vertices(), small.animation.num_poses(), 2000, 8).empty());
+  const ClosestFlatResult small_fit = fit_closest_flat(small.animation, none, no_errors, 8, o);
+  EXPECT_GT(e_rms(small.animation, small_fit), 0.05);
+  EXPECT_EQ(small_fit.iterations, 0);
+
+  // With 4H ≥ 3P nothing rules out an exact rig (the PCA starts run, from Step 1's transforms): the iterations run
+  // from a start as far.
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 6;
+  so.rings = 200;
+  so.noise = 1e-4;
+  const SyntheticAnimation few_poses = make_synthetic_animation(so);
+  ASSERT_TRUE(rigid_starts_need_pca(8, 6));
+  const VertexTransformsResult t = estimate_vertex_transforms(few_poses.animation);
+  const ClosestFlatResult few_fit = fit_closest_flat(few_poses.animation, t.transforms, t.errors, 8, o);
+  EXPECT_GT(few_fit.coarse_iterations, 0);
+  EXPECT_GT(e_rms(few_poses.animation, few_fit), 0.05);
 }
 
 TEST(ClosestFlat, RejectsBadArguments) {

@@ -72,8 +72,9 @@ struct ClosestFlatOptions {
   /// `--rigid -K 4` (median of 3, with SimplexOptions::coarse_only), the same rigs with Step 2 0.14, 0.13 and 0.54 s
   /// shorter. Without a coarse level, it changes nothing by itself. (Not for dense fits: their error falls with the
   /// iterations on all vertices, horse-gallop H=30 0.098 → 0.0933.) With rigid_starts as well (a rigid refinement's
-  /// Step 2), where 4H < 3P and the best start is above E_RMS 0.05 (far from any exact rig), there are no iterations
-  /// at all: the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
+  /// Step 2), where the trajectories rule out an exact rig as far as rigid_starts tells (4H < 3P, and no fewer than
+  /// 4H dimensions) and the best start is above E_RMS 0.05 (far from any exact rig), there are no iterations at all:
+  /// the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
   bool coarse_only = false;
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
   /// choice (fit_closest_flat): a start from a short rigid refinement of the rigid clusters, and the iterations from
@@ -115,8 +116,8 @@ inline constexpr std::array kClosestFlatOptions = {
             "only where neither applies or the trajectories may be an exact rig's); always with --rigid"),
     declare("flat_coarse_only", &ClosestFlatOptions::coarse_only, OptionGroup::solver, any_value(),
             "Step 2: iterate on the innermost coarse level only, then project every vertex onto its flat; with "
-            "--rigid-starts, where 4H < 3P and the best start is above E_RMS 0.05, keep that start's flat (no "
-            "iterations); always with --rigid"),
+            "--rigid-starts, where 4H < 3P, the trajectories span 4H dimensions and the best start is above E_RMS "
+            "0.05, keep that start's flat (no iterations); always with --rigid"),
     declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
             "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from a short rigid "
             "refinement of the rigid clusters, no iterations from the runner-up start, and no longer iterations "
@@ -183,7 +184,8 @@ inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >
 /// of the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and
 /// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries a start from 30 passes of
 /// the rigid refinement from the rigid clusters, and where the iterations from the best start end above E_RMS 1e-3,
-/// they run from the runner-up start too and the lower energy is kept.
+/// they run from the runner-up start too and the lower energy is kept. With coarse_only and rigid_starts (a rigid
+/// refinement's Step 2) far from any exact rig, none of these: the best start's flat (see coarse_only).
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
