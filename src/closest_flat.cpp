@@ -573,7 +573,8 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     return run;
   };
   Run run = converge(std::move(start.state), "");
-  if (second && !stop && !starts_only && !(e_rms(run.best_error) < kExactStart)) {  // (none: no better than the best)
+  // (Not where no iterations run: the runner-up start, as it is, cannot beat the best one.)
+  if (second && !stop && !starts_only && !(e_rms(run.best_error) < kExactStart)) {
     Run other = converge(std::move(second->state), "runner-up start: ");
     const bool better = other.best_error < run.best_error;
     report(std::string("runner-up start (") + second->kind + ") " + (better ? "kept" : "dropped"), -1,
