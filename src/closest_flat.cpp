@@ -15,6 +15,7 @@
 #include "detail/flat_solver.h"
 #include "detail/flat_start.h"
 #include "detail/lbfgs.h"
+#include "detail/mesh_graph.h"
 #include "detail/refine_use.h"
 #include "detail/rigid_clustering.h"
 #include "detail/sampling.h"
@@ -60,11 +61,12 @@ constexpr int kNewtonUnknowns = 1536;
 constexpr int kNewtonSteps = 100;
 constexpr double kNewtonGain = 0.01;
 
-/// Small problems (detail::small_problem) where no start is exact get two more chances, as few-pose exact rigs of
-/// several pieces needed (`hyperskin_bench --exact-rigs`): a start from kRefinedPasses passes of the rigid refinement
-/// from the rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks), and the main iteration
-/// from the runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations
-/// had picked a start that ended far above another).
+/// Small problems (detail::small_problem) where no start is exact get more chances, as few-pose exact rigs of
+/// several pieces needed (`hyperskin_bench --exact-rigs`): in an affine fit on a mesh of several pieces, the start
+/// from the pieces fitted apart (pieces_flat); a start from kRefinedPasses passes of the rigid refinement from the
+/// rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks); and the main iteration from the
+/// runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations had picked
+/// a start that ended far above another).
 constexpr int kRefinedPasses = 30;
 /// That start's most Gauss–Newton steps (RefineOptions::newton_steps; Step 2's own steps go on from it).
 constexpr int kRefinedNewtonSteps = 30;
@@ -129,6 +131,78 @@ Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::Matri
   flat.rightCols(handles - bones) = widening.leftCols(handles - bones);
   FlatSolver::normalize(flat);
   if (!flat.allFinite()) return {};
+  return flat;
+}
+
+/// The flat through the flats of the mesh's pieces (its connected components, 2 ≤ C ≤ H of them), each fitted apart:
+/// every piece starts with one handle (its best affine motion), and each of the other H − C handles goes in turn to
+/// the piece whose flat leaves the largest squared error, which Step 2 then fits alone with one handle more (without
+/// the extra starts; ClosestFlatOptions::no_extra_starts). An exact rig whose pieces each have bones of their own is
+/// exact on each piece's flat, and so on the flat through them (it holds every piece's), where Step 2 on the whole
+/// mesh had ended in poor basins with few poses. 12P by H (not normalised), or empty where a piece's fit asks for Step
+/// 1's transforms that were not given, or where no piece can take a handle more.
+/// @param[in] vertex_transforms, vertex_errors  Step 1's of all N vertices, or none (see fit_closest_flat)
+/// @param[in] piece                             each vertex's component, in [0, pieces)
+Eigen::MatrixXd pieces_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
+                            const Eigen::VectorXd& vertex_errors, int handles, ClosestFlatOptions options,
+                            const std::vector<int>& piece, int pieces) {
+  const int n = animation.num_vertices(), P = animation.num_poses();
+  const bool given = vertex_transforms.cols() == n;
+  options.no_extra_starts = true;
+  std::vector<Animation> parts(pieces);
+  std::vector<Eigen::MatrixXd> transforms(pieces);
+  std::vector<Eigen::VectorXd> errors(pieces);
+  {
+    std::vector<std::vector<int>> members(pieces);
+    for (int i = 0; i < n; ++i) members[piece[i]].push_back(i);
+    for (int c = 0; c < pieces; ++c) {
+      const int m = static_cast<int>(members[c].size());
+      parts[c].rest.resize(m, 3);
+      parts[c].poses.resize(animation.poses.rows(), m);
+      if (given) transforms[c].resize(12 * P, m), errors[c].resize(m);
+      for (int k = 0; k < m; ++k) {
+        const int i = members[c][k];
+        parts[c].rest.row(k) = animation.rest.row(i);
+        parts[c].poses.col(k) = animation.poses.col(i);
+        if (given) transforms[c].col(k) = vertex_transforms.col(i), errors[c](k) = vertex_errors(i);
+      }
+    }
+  }
+  // One handle per piece: its affine motion by least squares (Step 2's flat of one point, which needs no start).
+  std::vector<Eigen::MatrixXd> flats(pieces);
+  std::vector<double> left(pieces);  // the squared error each piece's flat leaves; −1: it takes no more handles
+  for (int c = 0; c < pieces; ++c) {
+    const Animation& part = parts[c];
+    const int m = part.num_vertices();
+    Eigen::MatrixXd vbar(4, m);
+    vbar.topRows(3) = part.rest.transpose();
+    vbar.row(3).setOnes();
+    flats[c] = detail::solve_transforms(vbar, part.poses, Eigen::MatrixXd::Ones(1, m), Eigen::VectorXd());
+    if (!flats[c].allFinite()) return {};
+    const FlatSolver one(part, 1);
+    left[c] = one.evaluate(one.to_rows(flats[c]), false).error;
+  }
+  for (int added = pieces; added < handles; ++added) {
+    const int c = static_cast<int>(std::max_element(left.begin(), left.end()) - left.begin());
+    if (!(left[c] >= 0)) return {};
+    const int count = static_cast<int>(flats[c].cols()) + 1;
+    ClosestFlatResult fitted;
+    try {
+      fitted = fit_closest_flat(parts[c], transforms[c], errors[c], count, options);
+    } catch (const Error&) {  // (too few vertices for that many handles, say: the piece takes no more)
+    }
+    if (fitted.needs_vertex_transforms) return {};
+    if (fitted.flat.cols() != count || !fitted.flat.allFinite()) {
+      left[c] = -1;
+      --added;
+      continue;
+    }
+    flats[c] = std::move(fitted.flat);
+    left[c] = fitted.squared_error;
+  }
+  Eigen::MatrixXd flat(12 * P, handles);
+  for (int c = 0, at = 0; c < pieces; at += static_cast<int>(flats[c].cols()), ++c)
+    flat.middleCols(at, flats[c].cols()) = flats[c];
   return flat;
 }
 
@@ -397,6 +471,25 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       if (!reduction && picked.empty()) result.rigid_clusters = {label, motions, kClusterRounds};  // on all N
       try_start(solver.evaluate(solver.to_rows(motions), weighted), 0.0, "rigid_clusters",
                 "start from rigid clusters of the trajectories");
+      // A mesh of several pieces: the flat through theirs, each fitted apart (pieces_flat). Random exact rigs
+      // (`hyperskin_bench --exact-rigs 300`, seeds 1–3): the 5 dense misses of 2–4 pieces exact, no fit above 1e-3
+      // that was not, the 900 dense fits 98.7 → 69.4 s; four pieces of 3, 2, 2 and 2 affine bones with 4 and 6 poses
+      // (tests/exact_rigs.h, seeds 1–8): 11 of 64 dense fits above 1e-3 before, none now. Not with rigid_starts:
+      // there it won on noisy pieces and the rigid fits ended up to 6 % higher (12 of 32 higher, 6 lower).
+      if (small && !options.rigid_starts && !stop && !(e_rms(best.state.error) < kExactStart) &&
+          animation.faces.rows() > 0) {
+        int pieces = 0;
+        const std::vector<int> piece =
+            detail::connected_components(detail::mesh_graph(n, animation.faces), n, pieces);
+        if (pieces >= 2 && pieces <= handles) {
+          Eigen::MatrixXd flat =
+              pieces_flat(animation, vertex_transforms, vertex_errors, handles, options, piece, pieces);
+          if (flat.size() > 0) FlatSolver::normalize(flat);
+          if (flat.size() > 0 && flat.allFinite())
+            try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "pieces",
+                      "start from the mesh's " + std::to_string(pieces) + " pieces fitted apart");
+        }
+      }
       if (small && !stop && !(e_rms(best.state.error) < kExactStart)) {
         // The rigid refinement from these clusters (its start from them and its other two, then its passes).
         Rig clustered;

@@ -14,8 +14,10 @@
 #include "detail/flat_newton.h"       // the Gauss–Newton steps' budget (src/detail)
 #include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
 #include "detail/flat_start.h"        // the starts (src/detail)
+#include "detail/mesh_graph.h"        // the pieces (src/detail)
 #include "detail/parallel.h"          // ScopedThreads (src/detail)
 #include "detail/skinning_systems.h"  // the global step's normal equations (src/detail)
+#include "exact_rigs.h"
 
 using namespace hyperskin;
 
@@ -526,6 +528,42 @@ TEST(ClosestFlat, RigidFitsKeepTheBestStartFarFromAnExactRig) {
   const ClosestFlatResult few_fit = fit_closest_flat(few_poses.animation, t.transforms, t.errors, 8, o);
   EXPECT_GT(few_fit.coarse_iterations, 0);
   EXPECT_GT(e_rms(few_poses.animation, few_fit), 0.05);
+}
+
+// The mesh's pieces for that start: four tubes side by side are four, joined by a face each one, and a vertex in no
+// face is a piece of its own.
+TEST(ClosestFlat, PiecesAreTheConnectedComponentsOfTheFaces) {
+  Animation a = test::four_pieces(4, 100, 0.6);
+  const int n = a.num_vertices();
+  int count = 0;
+  std::vector<int> piece = detail::connected_components(detail::mesh_graph(n, a.faces), n, count);
+  EXPECT_EQ(count, 4);
+  for (int i = 0; i < n; ++i) EXPECT_EQ(piece[i], i / (n / 4)) << "vertex " << i;  // (each tube's vertices in turn)
+  piece = detail::connected_components(detail::mesh_graph(n, test::joined(a, 4).faces), n, count);
+  EXPECT_EQ(count, 1);
+  a.rest.conservativeResize(n + 1, 3);
+  a.rest.row(n).setZero();
+  piece = detail::connected_components(detail::mesh_graph(n + 1, a.faces), n + 1, count);
+  EXPECT_EQ(count, 5);
+  EXPECT_EQ(piece[n], 4);
+}
+
+// A small mesh of several pieces, each with bones of its own, starts from the flat through the pieces' flats, each
+// fitted apart (closest_flat.cpp, pieces_flat): four pieces of 3, 2, 2 and 2 affine bones with 4 poses, whose flats
+// Step 2 had fitted from its other starts to E_RMS 0.024–0.042 (these three seeds' dense fits). Not with rigid_starts
+// (a rigid refinement's Step 2): there it won on noisy pieces and the rigid rigs ended up to 6 % higher.
+TEST(ClosestFlat, AMeshOfSeveralPiecesStartsFromThePiecesFittedApart) {
+  for (unsigned seed : {1u, 4u, 7u}) {
+    const Animation a = test::four_pieces(4, 100 * seed, 0.6, 0.1);
+    const VertexTransformsResult t = estimate_vertex_transforms(a);
+    const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 9);
+    EXPECT_EQ(r.start, "pieces") << "seed " << seed;
+    EXPECT_LT(e_rms_from_squared_error(r.squared_error, a.num_vertices(), 4, bounding_box_diagonal(a.rest)), 1e-3)
+        << "seed " << seed;
+    ClosestFlatOptions rigid;
+    rigid.rigid_starts = true;
+    EXPECT_NE(fit_closest_flat(a, t.transforms, t.errors, 9, rigid).start, "pieces") << "seed " << seed;
+  }
 }
 
 TEST(ClosestFlat, RejectsBadArguments) {

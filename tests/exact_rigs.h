@@ -65,4 +65,14 @@ inline Animation four_pieces(int poses, unsigned first_seed, double max_angle, d
   return side_by_side(parts);
 }
 
+/// The same mesh with a face from each of its `pieces` pieces to the next (pieces of equal vertex counts, in order, as
+/// four_pieces makes them): one connected mesh, so that Step 2's start from the pieces (closest_flat.cpp) does not
+/// apply.
+inline Animation joined(Animation a, int pieces) {
+  const int m = a.num_vertices() / pieces, f = static_cast<int>(a.faces.rows());
+  a.faces.conservativeResize(f + pieces - 1, 3);
+  for (int k = 0; k + 1 < pieces; ++k) a.faces.row(f + k) << k * m, k * m + 1, (k + 1) * m;
+  return a;
+}
+
 }  // namespace hyperskin::test

@@ -570,16 +570,25 @@ TEST(ExactRig, FourPiecesWithFourPoses) {
   EXPECT_GE(rigid, 3);
 }
 
+// Four pieces of 3, 2, 2 and 2 affine bones with 4 poses: Step 2 starts from the pieces' flats fitted apart
+// (closest_flat.cpp, pieces_flat). Without that start 4 of these 8 dense fits ended at E_RMS 0.024–0.072 (seeds 1, 4,
+// 7 and 8), and 11 of 64 such fits (4 and 6 poses, 0.6 and 1.5 rad, seeds 1–8) above 1e-3, none with it.
+TEST(ExactRig, AffinePiecesWithFourPoses) {
+  for (unsigned seed = 1; seed <= 8; ++seed)
+    EXPECT_LT(exact_fit_error(four_pieces(4, 100 * seed, 0.6, 0.1), 9), 1e-3) << "seed " << seed;
+}
+
 // Affine exact rigs with few poses whose Step 2 sits on plateaus where its tolerance stops it, and falls to exact
 // later: on small problems the iterations go on from there under a longer window (closest_flat.cpp, kLongWindow),
 // past ClosestFlatOptions::max_iterations. Four pieces of 3, 2, 2 and 2 affine bones, 6 poses. At the default
 // tolerance (5 % over 10 iterations) which of them stop on a plateau moves with rounding (three that did in GCC's
 // build, at E_RMS 0.098, 0.0010 and 0.0019, were exact within 300 iterations in clang's sanitized build), so here
 // the tolerance is 50 %: every one's iterations stop early, short of exact (after 89, 227 and 122 in GCC's build).
+// The pieces are joined by a face each into one mesh: Step 2's start from the pieces fitted apart finds them exact.
 TEST(ExactRig, AffinePiecesWithFewPosesPastStepTwosPlateaus) {
   int past = 0;
   for (unsigned seed : {1u, 2u, 4u}) {
-    const Animation a = four_pieces(6, 100 * seed, 0.6, 0.1);
+    const Animation a = test::joined(four_pieces(6, 100 * seed, 0.6, 0.1), 4);
     ASSERT_LE(a.num_vertices() * 3.0 * 6 * 9, 2e6);  // a small problem
     FitOptions fo;
     fo.handles = 9;

@@ -766,7 +766,8 @@ TEST(Refine, GaussNewtonStepsFinishRigsWhereThePassesCrawl) {
 TEST(Refine, GaussNewtonStepsGoOnNearAnExactRig) {
   int went_on = 0, recovered = 0;
   for (unsigned seed : {1u, 9u, 11u}) {
-    const Animation a = four_pieces(4, 100 * seed + 7, 0.3);
+    // (Joined into one mesh: Step 2's start from the pieces fitted apart makes Step 3's rig exact already.)
+    const Animation a = hyperskin::test::joined(four_pieces(4, 100 * seed + 7, 0.3), 4);
     RefineOptions o;
     o.rigid = true;
     const RefineResult r = refine_rig(a, unrefined_rig(a, 9), o);

@@ -77,8 +77,9 @@ struct ClosestFlatOptions {
   /// the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
   bool coarse_only = false;
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
-  /// choice (fit_closest_flat): a start from a short rigid refinement of the rigid clusters, and the iterations from
-  /// the runner-up start as well; and without rigid_starts, where the iterations and their Gauss–Newton steps end above
+  /// choice (fit_closest_flat): without rigid_starts, on a mesh of several pieces, a start from the pieces' flats
+  /// fitted apart; a start from a short rigid refinement of the rigid clusters, and the iterations from the runner-up
+  /// start as well; and without rigid_starts, where the iterations and their Gauss–Newton steps end above
   /// E_RMS 1e-3 but below 0.5, more iterations under a longer window (until the energy falls by less than 1 % over 100
   /// of them, at most 10 × max_iterations), where few-pose exact rigs cross plateaus, then the steps again. This
   /// turns them off. (fit() turns it on for a second fit where that start won and the rig is not exact, and keeps the
@@ -119,9 +120,9 @@ inline constexpr std::array kClosestFlatOptions = {
             "--rigid-starts, where 4H < 3P, the trajectories span 4H dimensions and the best start is above E_RMS "
             "0.05, keep that start's flat (no iterations); always with --rigid"),
     declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
-            "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from a short rigid "
-            "refinement of the rigid clusters, no iterations from the runner-up start, and no longer iterations "
-            "where a flat ends near but not at an exact fit (faster, less robust)"),
+            "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from the mesh's pieces "
+            "fitted apart or from a short rigid refinement of the rigid clusters, no iterations from the runner-up "
+            "start, and no longer iterations where a flat ends near but not at an exact fit (faster, less robust)"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
@@ -139,7 +140,8 @@ struct ClosestFlatResult {
   double start_fraction = 0;  ///< the start fraction used (0 unless a PCA start won)
   /// The start that won: "pca" (of Step 1's transforms), "rigid_clusters" (rigid motions of clusters of the
   /// trajectories), "refined_clusters" (a short rigid refinement from those clusters: small problems only, see
-  /// fit_closest_flat) or "blend" (the trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
+  /// fit_closest_flat), "pieces" (the flats of the mesh's pieces fitted apart: small problems only) or "blend" (the
+  /// trajectories' blend structure, detail/flat_start.h), on the coarse level if any.
   std::string start;
   /// Where the trajectories show fewer bones B than handles (an exact skin of B bones spans 4B of their dimensions;
   /// detail::blend_coordinates) and the flat of B affine handles found from them fits every vertex to E_RMS below
@@ -182,10 +184,12 @@ inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >
 /// (N·min(H − 1, R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the
 /// iterations leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 %
 /// of the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and
-/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries a start from 30 passes of
-/// the rigid refinement from the rigid clusters, and where the iterations from the best start end above E_RMS 1e-3,
-/// they run from the runner-up start too and the lower energy is kept. With coarse_only and rigid_starts (a rigid
-/// refinement's Step 2) far from any exact rig, none of these: the best start's flat (see coarse_only).
+/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries, without rigid_starts, on
+/// a mesh of 2 to H pieces (connected components of its faces), the flat through the pieces' flats, each fitted
+/// apart with the handles shared out greedily (each to the piece whose flat leaves the largest error); a start from
+/// 30 passes of the rigid refinement from the rigid clusters; and where the iterations from the best start end above
+/// E_RMS 1e-3, they run from the runner-up start too and the lower energy is kept. With coarse_only and rigid_starts
+/// (a rigid refinement's Step 2) far from any exact rig, none of these: the best start's flat (see coarse_only).
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()

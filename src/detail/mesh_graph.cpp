@@ -26,6 +26,24 @@ Graph mesh_graph(int n, const Eigen::MatrixXi& faces) {
   return g;
 }
 
+std::vector<int> connected_components(const Graph& g, int n, int& count) {
+  std::vector<int> component(n, -1), stack;
+  count = 0;
+  for (int seed = 0; seed < n; ++seed) {
+    if (component[seed] >= 0) continue;
+    component[seed] = count;
+    stack.assign(1, seed);
+    while (!stack.empty()) {
+      const int i = stack.back();
+      stack.pop_back();
+      for (int k = g.offsets[i]; k < g.offsets[i + 1]; ++k)
+        if (component[g.neighbors[k]] < 0) component[g.neighbors[k]] = count, stack.push_back(g.neighbors[k]);
+    }
+    ++count;
+  }
+  return component;
+}
+
 std::vector<std::vector<int>> colour_classes(const Graph& g, int n) {
   std::vector<int> colour(n, -1);
   std::vector<std::vector<int>> classes;

@@ -1,7 +1,8 @@
 #pragma once
 /// @file mesh_graph.h
 /// The mesh's vertex graph, for the refinement's smoothness term: adjacency from the faces, and a greedy colouring so
-/// that the vertices of one colour can be updated in parallel, each seeing its neighbours' latest weights.
+/// that the vertices of one colour can be updated in parallel, each seeing its neighbours' latest weights. And its
+/// connected components, the mesh's pieces, for Step 2's start from them (closest_flat.cpp).
 
 #include <Eigen/Core>
 #include <vector>
@@ -16,6 +17,10 @@ struct Graph {
 
 /// The adjacency of n vertices from F by 3 faces (indices outside [0, n) and degenerate edges are skipped).
 Graph mesh_graph(int n, const Eigen::MatrixXi& faces);
+
+/// The connected components: component[i] in [0, count) for each of the n vertices, numbered in the order of their
+/// lowest vertex (a vertex in no face is a component of its own).
+std::vector<int> connected_components(const Graph& g, int n, int& count);
 
 /// Greedy colouring: no two neighbours share a colour. Returns the vertices of each colour, in increasing order.
 std::vector<std::vector<int>> colour_classes(const Graph& g, int n);
