@@ -139,15 +139,15 @@ Eigen::MatrixXd fewer_bones_flat(const Eigen::MatrixXd& vbar, const Eigen::Matri
 /// the piece whose flat leaves the largest squared error, which Step 2 then fits alone with one handle more (without
 /// the extra starts; ClosestFlatOptions::no_extra_starts). An exact rig whose pieces each have bones of their own is
 /// exact on each piece's flat, and so on the flat through them (it holds every piece's), where Step 2 on the whole
-/// mesh had ended in poor basins with few poses. 12P by H (not normalised), or empty where a piece's fit asks for Step
-/// 1's transforms that were not given, or where no piece can take a handle more.
-/// @param[in] vertex_transforms, vertex_errors  Step 1's of all N vertices, or none (see fit_closest_flat)
+/// mesh had ended in poor basins with few poses. 12P by H (not normalised), or empty where no piece can take a handle
+/// more or `progress` asked to stop.
+/// @param[in] vertex_transforms, vertex_errors  Step 1's of all N vertices
 /// @param[in] piece                             each vertex's component, in [0, pieces)
+/// @param[in] progress                          receives the pieces' fits' events (their messages prefixed)
 Eigen::MatrixXd pieces_flat(const Animation& animation, const Eigen::MatrixXd& vertex_transforms,
                             const Eigen::VectorXd& vertex_errors, int handles, ClosestFlatOptions options,
-                            const std::vector<int>& piece, int pieces) {
+                            const std::vector<int>& piece, int pieces, const ProgressCallback& progress) {
   const int n = animation.num_vertices(), P = animation.num_poses();
-  const bool given = vertex_transforms.cols() == n;
   options.no_extra_starts = true;
   std::vector<Animation> parts(pieces);
   std::vector<Eigen::MatrixXd> transforms(pieces);
@@ -159,12 +159,14 @@ Eigen::MatrixXd pieces_flat(const Animation& animation, const Eigen::MatrixXd& v
       const int m = static_cast<int>(members[c].size());
       parts[c].rest.resize(m, 3);
       parts[c].poses.resize(animation.poses.rows(), m);
-      if (given) transforms[c].resize(12 * P, m), errors[c].resize(m);
+      transforms[c].resize(12 * P, m);
+      errors[c].resize(m);
       for (int k = 0; k < m; ++k) {
         const int i = members[c][k];
         parts[c].rest.row(k) = animation.rest.row(i);
         parts[c].poses.col(k) = animation.poses.col(i);
-        if (given) transforms[c].col(k) = vertex_transforms.col(i), errors[c](k) = vertex_errors(i);
+        transforms[c].col(k) = vertex_transforms.col(i);
+        errors[c](k) = vertex_errors(i);
       }
     }
   }
@@ -186,12 +188,20 @@ Eigen::MatrixXd pieces_flat(const Animation& animation, const Eigen::MatrixXd& v
     const int c = static_cast<int>(std::max_element(left.begin(), left.end()) - left.begin());
     if (!(left[c] >= 0)) return {};
     const int count = static_cast<int>(flats[c].cols()) + 1;
+    const std::string prefix = "piece " + std::to_string(c + 1) + " of " + std::to_string(pieces) + " with " +
+                               std::to_string(count) + " handles: ";
+    auto relay = [&](const Progress& event) {  // (the pieces' E_RMS is of their own diagonals: left out)
+      Progress e = event;
+      e.message = prefix + event.message;
+      e.error = -1.0;
+      return !progress || progress(e);
+    };
     ClosestFlatResult fitted;
     try {
-      fitted = fit_closest_flat(parts[c], transforms[c], errors[c], count, options);
+      fitted = fit_closest_flat(parts[c], transforms[c], errors[c], count, options, relay);
     } catch (const Error&) {  // (too few vertices for that many handles, say: the piece takes no more)
     }
-    if (fitted.needs_vertex_transforms) return {};
+    if (fitted.stopped_early) return {};
     if (fitted.flat.cols() != count || !fitted.flat.allFinite()) {
       left[c] = -1;
       --added;
@@ -476,14 +486,23 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // that was not, the 900 dense fits 98.7 → 69.4 s; four pieces of 3, 2, 2 and 2 affine bones with 4 and 6 poses
       // (tests/exact_rigs.h, seeds 1–8): 11 of 64 dense fits above 1e-3 before, none now. Not with rigid_starts:
       // there it won on noisy pieces and the rigid fits ended up to 6 % higher (12 of 32 higher, 6 lower).
+      // (Every vertex in a face: a stray vertex would be a piece of its own, and take a handle.)
       if (small && !options.rigid_starts && !stop && !(e_rms(best.state.error) < kExactStart) &&
-          animation.faces.rows() > 0) {
+          animation.faces.rows() > 0 && vertex_transforms.cols() == n) {
+        const detail::Graph graph = detail::mesh_graph(n, animation.faces);
         int pieces = 0;
-        const std::vector<int> piece =
-            detail::connected_components(detail::mesh_graph(n, animation.faces), n, pieces);
-        if (pieces >= 2 && pieces <= handles) {
+        const std::vector<int> piece = detail::connected_components(graph, n, pieces);
+        bool stray = false;
+        for (int i = 0; i < n && !stray; ++i) stray = graph.degree(i) == 0;
+        if (pieces >= 2 && pieces <= handles && !stray) {
+          auto relay = [&](const Progress& event) {
+            Progress e = event;
+            e.seconds = seconds();
+            if (progress && !progress(e)) stop = true;
+            return !stop;
+          };
           Eigen::MatrixXd flat =
-              pieces_flat(animation, vertex_transforms, vertex_errors, handles, options, piece, pieces);
+              pieces_flat(animation, vertex_transforms, vertex_errors, handles, options, piece, pieces, relay);
           if (flat.size() > 0) FlatSolver::normalize(flat);
           if (flat.size() > 0 && flat.allFinite())
             try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "pieces",

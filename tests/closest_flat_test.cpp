@@ -564,6 +564,15 @@ TEST(ClosestFlat, AMeshOfSeveralPiecesStartsFromThePiecesFittedApart) {
     rigid.rigid_starts = true;
     EXPECT_NE(fit_closest_flat(a, t.transforms, t.errors, 9, rigid).start, "pieces") << "seed " << seed;
   }
+  // Nor where a vertex is in no face (it would be a piece of its own and take a handle).
+  Animation stray = test::four_pieces(4, 100, 0.6, 0.1);
+  const int n = stray.num_vertices();
+  stray.rest.conservativeResize(n + 1, 3);
+  stray.rest.row(n) = stray.rest.row(0);
+  stray.poses.conservativeResize(Eigen::NoChange, n + 1);
+  stray.poses.col(n) = stray.poses.col(0);
+  const VertexTransformsResult t = estimate_vertex_transforms(stray);
+  EXPECT_NE(fit_closest_flat(stray, t.transforms, t.errors, 9).start, "pieces");
 }
 
 TEST(ClosestFlat, RejectsBadArguments) {

@@ -9,6 +9,8 @@
 #include <array>
 #include <numeric>
 
+#include "mesh_graph.h"
+
 namespace hyperskin::detail {
 
 void check_animation(const Animation& a) {
@@ -57,30 +59,15 @@ std::vector<std::string> describe_degenerate(const Animation& a, int handles) {
     else if (sv(2) <= 1e-9 * sv(0))
       out.push_back("the rest pose is planar: transforms along its normal come from the virtual normal points only");
   }
-  // Faces: none at all, vertices in no face, and connected pieces (union–find over the face edges).
+  // Faces: none at all, vertices in no face, and connected pieces (mesh_graph.h).
   if (a.faces.rows() == 0) {
     out.push_back("no faces (a point cloud): every vertex's neighbourhood is its nearest neighbours");
   } else {
-    std::vector<int> parent(n), used(n, 0);
-    std::iota(parent.begin(), parent.end(), 0);
-    auto root = [&](int i) {
-      while (parent[i] != i) i = parent[i] = parent[parent[i]];
-      return i;
-    };
-    for (int f = 0; f < a.faces.rows(); ++f)
-      for (int c = 0; c < a.faces.cols(); ++c) {
-        const int u = a.faces(f, c), v = a.faces(f, (c + 1) % a.faces.cols());
-        if (u < 0 || v < 0 || u >= n || v >= n) continue;
-        used[u] = used[v] = 1;
-        parent[root(u)] = root(v);
-      }
-    int isolated = 0, pieces = 0;
-    for (int i = 0; i < n; ++i) {
-      if (!used[i])
-        ++isolated;
-      else if (root(i) == i)
-        ++pieces;
-    }
+    const Graph graph = mesh_graph(n, a.faces);
+    int components = 0, isolated = 0;
+    connected_components(graph, n, components);
+    for (int i = 0; i < n; ++i) isolated += graph.degree(i) == 0;
+    const int pieces = components - isolated;  // (a vertex in no face is a component of its own)
     if (isolated > 0)
       out.push_back(std::to_string(isolated) + " vertices belong to no face: their neighbourhoods are their nearest " +
                     "neighbours");
