@@ -50,6 +50,11 @@ constexpr double kNearlyExactERms = 1e-2;
 /// goes on whatever the affine rig's.
 constexpr int kRigidRetryPasses = 30;
 constexpr double kRigidRetryERms = 0.1;
+/// The retry through one handle more (through_one_more_handle): its test's iterations and the gain it asks for, and
+/// the handles left out whose rigs are refined in full.
+constexpr int kThroughMoreTestIterations = 100;
+constexpr double kThroughMoreGain = 0.5;
+constexpr int kThroughMoreCandidates = 2;
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
@@ -216,6 +221,112 @@ std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& s
   return RigAndError{std::move(affine_run.rig), error};
 }
 
+/// The retry of an affine fit through one handle more (RefineOptions::no_extra_handle_retry). Where the poses are too
+/// few to show the bone count (4H ≥ 3P), an exact rig's fit of H handles can stall far from it while the fit of H + 1
+/// is exact: random exact rigs (`hyperskin_bench --exact-rigs 300`, seed 2), three single tubes of 6 and 8 affine
+/// bones with 4 and 6 poses, E_RMS 0.20, 0.093 and 0.75 with H handles, 1.7e-4, 2.4e-4 and 2.0e-6 with H + 1. The
+/// flat of H + 1 does not hold the bones' flat (its vertices' coordinates span all H dimensions), but leaving out the
+/// right handle and refining comes back to the bones. So:
+/// - a test: the flat of H + 1 handles (Steps 1 and 2 without the extra starts, at most kThroughMoreTestIterations
+///   iterations) must be at most kThroughMoreGain times the flat of H handles (not the rig: with a limit K the rig
+///   can be far above its flat by design, and one handle more gains nothing there). On those three it was at 8e-6,
+///   0.027 and 0.16 (ratios below 0.3); on noisy small animations, where one handle more gains little, at 0.88 to 7
+///   times it (18 few-pose exact rigs with noise of 1e-5 of the diagonal on the poses): they pay for this test alone;
+/// - the fit of H + 1 handles with the same options (without this retry of its own), which must be exact;
+/// - each of its handles left out in turn, the weights renormalised (a vertex on that handle alone goes to the first
+///   handle), ranked by the E_RMS after one refinement pass (on the three, the first ranked led to an exact rig);
+/// - the full refinement from the kThroughMoreCandidates best.
+/// Returns the best rig and its E_RMS, or nothing; `outcome` says how far it went ("no gain", also where the test's
+/// fit failed; "not exact", also where the fit of H + 1 failed; "refined"; "stopped" where the fit was asked to stop).
+/// (Where fit() fits again without Step 2's extra starts, the second fit runs this retry too.)
+/// @param[in] unit        the animation in the fit's normalised coordinates
+/// @param[in] flat_e_rms  the E_RMS of the fit's flat of H handles (Step 2)
+std::optional<RigAndError> through_one_more_handle(const Animation& unit, const FitOptions& options, int H,
+                                                   double flat_e_rms, const ProgressCallback& relay,
+                                                   std::string& outcome) {
+  const int n = unit.num_vertices(), P = unit.num_poses();
+  bool stop = false;
+  const std::string label = "(through " + std::to_string(H + 1) + " handles) ";
+  const ProgressCallback labelled = prefixed(relay, label, stop);
+  outcome = "stopped";
+  FitOptions more = options;
+  more.handles = H + 1;
+  try {
+    FitOptions quick = more;
+    quick.closest_flat.no_extra_starts = true;
+    quick.closest_flat.max_iterations = std::min(quick.closest_flat.max_iterations, kThroughMoreTestIterations);
+    double step1_seconds = 0;
+    const ClosestFlatResult flat = steps_one_and_two(unit, quick, H + 1, {}, labelled, step1_seconds);
+    if (stop || flat.stopped_early) return std::nullopt;
+    if (!(e_rms_from_squared_error(flat.squared_error, n, P, 1.0) <= kThroughMoreGain * flat_e_rms)) {
+      outcome = "no gain";
+      return std::nullopt;
+    }
+  } catch (const Error&) {  // (the fit of H handles stands)
+    outcome = "no gain";
+    return std::nullopt;
+  }
+  FitResult wider;
+  try {
+    wider = fit_animation(unit, more, labelled, false);
+  } catch (const Error&) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  if (stop || wider.stopped_early) return std::nullopt;
+  if (!(wider.metrics.e_rms <= kExactERms)) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  auto without = [&](int left_out) {
+    Rig rig;
+    rig.weights.resize(n, H);
+    rig.transforms.resize(wider.rig.transforms.rows(), H);
+    for (int j = 0, k = 0; j <= H; ++j)
+      if (j != left_out) {
+        rig.weights.col(k) = wider.rig.weights.col(j);
+        rig.transforms.col(k++) = wider.rig.transforms.col(j);
+      }
+    for (int i = 0; i < n; ++i) {
+      const double sum = rig.weights.row(i).sum();
+      if (sum > 1e-12) {
+        rig.weights.row(i) /= sum;
+      } else {  // (on the handle left out alone, up to rounding)
+        rig.weights.row(i).setZero();
+        rig.weights(i, 0) = 1.0;
+      }
+    }
+    return rig;
+  };
+  auto e_rms = [&](const Rig& rig) { return compare_to_rig(unit.rest, unit.poses, rig).e_rms; };
+  RefineOptions one_pass = options.refine;
+  one_pass.max_iterations = 1;
+  one_pass.newton_steps = 0;
+  std::optional<RigAndError> best;
+  try {
+    std::vector<std::pair<double, int>> ranked;  // (E_RMS after one pass, the handle left out)
+    for (int j = 0; j <= H && !stop; ++j) {
+      const double error = e_rms(refine_rig(unit, without(j), one_pass).rig);
+      ranked.emplace_back(std::isfinite(error) ? error : std::numeric_limits<double>::infinity(), j);
+      stop = !relay(Progress{"refine", label + "handle " + std::to_string(j + 1) + " left out, one pass", j + 1,
+                             ranked.back().first, 0.0});
+    }
+    if (stop) return std::nullopt;
+    std::sort(ranked.begin(), ranked.end());
+    for (int c = 0; c < std::min<int>(kThroughMoreCandidates, static_cast<int>(ranked.size())) && !stop; ++c) {
+      RefineResult run = refine_rig(unit, without(ranked[c].second), options.refine, labelled);
+      if (stop) break;
+      const double error = e_rms(run.rig);
+      if (!best || error < best->e_rms) best = RigAndError{std::move(run.rig), error};
+      if (best->e_rms <= kExactERms) break;
+    }
+  } catch (const Error&) {  // (the best rig so far, if any; else the fit of H handles stands)
+  }
+  if (stop) return std::nullopt;
+  outcome = "refined";
+  return best;
+}
+
 FitResult fit_animation(const Animation& animation, const FitOptions& given, const ProgressCallback& progress,
                         bool retry_exact) {
   validate(given);
@@ -360,6 +471,29 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
         : stop    ? "retry from a rigid rig: stopped"
                   : "no retry from a rigid rig: worse after " + std::to_string(kRigidRetryPasses) + " passes";
     relay(Progress{"refine", outcome, 0, kept ? retried->e_rms : rig_e_rms, result.seconds_refine, true});
+    if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
+  }
+  // Still not exact where the poses are too few to show the bone count (4H ≥ 3P; H + 1 < 3P + 1 handles, which would
+  // fit anything): the retry through one handle more. Dense weights only: with a limit K the fit of H + 1 handles is
+  // rarely exact (5 affine tubes of 6 and 8 bones with dense weights, 4 and 6 poses, -K 3 and -K 4: 1 of the 10 came
+  // back exact, and the other 9 took 2 to 7 times as long for nothing).
+  if (retry_exact && !refine.rigid && (refine.max_influences == 0 || refine.max_influences >= H) &&
+      !refine.no_extra_handle_retry && refine.max_iterations > 0 && refine.smoothness == 0 && !refine.solve_rest &&
+      detail::small_problem(n, P, H) && !stop && rig_e_rms > kExactERms && 4 * H >= 3 * P && H + 1 < 3 * P + 1 &&
+      H + 1 <= n) {
+    t = std::chrono::steady_clock::now();
+    std::string outcome;
+    std::optional<RigAndError> retried = through_one_more_handle(unit, options, H, result.flat_e_rms, relay, outcome);
+    const bool kept = retried && !stop && retried->e_rms < rig_e_rms;
+    result.extra_handle_retry = kept ? "kept" : outcome == "refined" ? "dropped" : outcome;
+    result.seconds_refine += seconds_since(t);
+    const std::string with = "through " + std::to_string(H + 1) + " handles";
+    const std::string message = kept                   ? "retried " + with + ": better, kept"
+                                : outcome == "refined" ? "retried " + with + ": not better"
+                                : outcome == "stopped" ? "retry " + with + ": stopped"
+                                : outcome == "no gain" ? "no retry " + with + ": their flat is not far lower"
+                                                       : "no retry " + with + ": their fit is not exact either";
+    relay(Progress{"refine", message, 0, kept ? retried->e_rms : rig_e_rms, result.seconds_refine, true});
     if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
   }
   // A rigid or sparse rig far from a flat that is near an exact rig (retry_with_fewer_handles), with fewer than 3P + 1

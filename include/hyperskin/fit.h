@@ -139,6 +139,13 @@ struct FitResult {
   /// (RefineOptions::no_rigid_retry): "kept" where that gave the rig, "dropped" where not; else empty. The refinement's
   /// fields above describe the first refinement; seconds_refine includes the retry.
   std::string rigid_retry;
+  /// Where such a fit with 4H ≥ 3P was still not exact and was retried through one handle more
+  /// (RefineOptions::no_extra_handle_retry): "kept" where that gave the rig; "dropped" where it ran to the end and was
+  /// not better; "no gain" where the flat of H + 1 handles was not far below the rig (or its Steps 1 and 2 failed):
+  /// nothing more was tried; "not exact" where the fit of H + 1 handles was not exact (or failed); "stopped" where
+  /// the fit was asked to stop; else empty. The refinement's fields above describe the first refinement;
+  /// seconds_refine includes the retry (the fit of H + 1 handles too).
+  std::string extra_handle_retry;
   bool stopped_early = false;         ///< the progress callback asked to stop
   std::vector<std::string> warnings;  ///< things the caller should tell the user (the fit still succeeded)
 };

@@ -74,6 +74,15 @@ struct RefineOptions {
   /// is kept (an exact rigid rig whose affine fit ended in a poor basin comes back so; fit.cpp: refine_from_rigid).
   /// This turns that off. Not with smoothness or solve_rest.
   bool no_rigid_retry = false;
+  /// fit() only: a dense affine fit (not rigid, no max_influences) of a small problem with few poses (4H ≥ 3P,
+  /// H < 3P) whose rig is still not exact after the retry above is retried through one handle more (fit.cpp:
+  /// through_one_more_handle): where the flat of H + 1 handles (Steps 1 and 2, without the extra starts and with at
+  /// most 100 iterations) is at most half the E_RMS of the fit's flat of H, the fit of H + 1 handles with the same
+  /// options, and where that is exact (E_RMS below 1e-3), each of its handles left out in turn (the weights
+  /// renormalised), one refinement pass from each, and the full refinement from the two best; the better rig is
+  /// kept. Where the poses are too few to show the bone count, the fit of H + 1 handles can be exact where that of H
+  /// is not, and an exact rig of H can come back from it. This turns that off. Not with smoothness or solve_rest.
+  bool no_extra_handle_retry = false;
 };
 
 /// The declarations of RefineOptions (options.h).
@@ -100,6 +109,10 @@ inline constexpr std::array kRefineOptions = {
     declare("no_rigid_retry", &RefineOptions::no_rigid_retry, OptionGroup::solver, any_value(),
             "Refinement on small problems (N x 3P x H <= 2e6) whose affine rig is not exact: no second refinement "
             "from a rigid rig (faster there, less robust; without --rigid only)"),
+    declare("no_extra_handle_retry", &RefineOptions::no_extra_handle_retry, OptionGroup::solver, any_value(),
+            "Refinement on small problems (N x 3P x H <= 2e6) with 4H >= 3P whose affine rig is not exact: no retry "
+            "through a fit of H + 1 handles with one then left out (faster there, less robust; dense weights only: "
+            "without --rigid and -K)"),
 };
 constexpr const auto& declarations(std::type_identity<RefineOptions>) { return kRefineOptions; }
 static_assert(field_count<RefineOptions>() == kRefineOptions.size(), "every field of RefineOptions needs a declaration");
