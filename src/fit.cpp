@@ -244,6 +244,7 @@ std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& s
 std::optional<RigAndError> through_one_more_handle(const Animation& unit, const FitOptions& options, int H,
                                                    double flat_e_rms, const ProgressCallback& relay,
                                                    std::string& outcome) {
+  const auto started = std::chrono::steady_clock::now();
   const int n = unit.num_vertices(), P = unit.num_poses();
   bool stop = false;
   const std::string label = "(through " + std::to_string(H + 1) + " handles) ";
@@ -309,7 +310,7 @@ std::optional<RigAndError> through_one_more_handle(const Animation& unit, const 
       const double error = e_rms(refine_rig(unit, without(j), one_pass).rig);
       ranked.emplace_back(std::isfinite(error) ? error : std::numeric_limits<double>::infinity(), j);
       stop = !relay(Progress{"refine", label + "handle " + std::to_string(j + 1) + " left out, one pass", j + 1,
-                             ranked.back().first, 0.0});
+                             ranked.back().first, seconds_since(started)});
     }
     if (stop) return std::nullopt;
     std::sort(ranked.begin(), ranked.end());
