@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <limits>
 #include <map>
 #include <optional>
@@ -55,6 +56,11 @@ constexpr double kRigidRetryERms = 0.1;
 constexpr int kThroughMoreTestIterations = 100;
 constexpr double kThroughMoreGain = 0.5;
 constexpr int kThroughMoreCandidates = 2;
+/// The retry of a rigid fit from the dense affine fit (refine_from_affine) runs where the worst tenth of the vertices
+/// carry at least kAffineRetryShare of the rig's squared error (worst_tenth_share), or where the rig's E_RMS is below
+/// kAffineRetryRatio times its flat's.
+constexpr double kAffineRetryShare = 0.45;
+constexpr double kAffineRetryRatio = 0.5;
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
                         bool retry_exact);
@@ -219,6 +225,93 @@ std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& s
   if (stop) return std::nullopt;
   const double error = e_rms(affine_run.rig);
   return RigAndError{std::move(affine_run.rig), error};
+}
+
+/// The share of the squared error Σ_i vertex_rms_i² that the worst tenth of the vertices carry (at least one vertex).
+/// Noise on an animation that a rig otherwise fits spreads its error over every vertex: about 0.2 on 24 rigid fits of
+/// few-pose exact rigs with noise of 1e-5 and 1e-4 of the diagonal on the poses (0.18 to 0.36). A rig that stalled in
+/// a wrong basin errs where it is wrong: 0.52 to 0.74 on the four rigid fits of refine_from_affine's comment.
+double worst_tenth_share(const Eigen::VectorXd& vertex_rms) {
+  std::vector<double> squared(vertex_rms.size());
+  for (Eigen::Index i = 0; i < vertex_rms.size(); ++i) squared[i] = vertex_rms(i) * vertex_rms(i);
+  const size_t worst = std::max<size_t>(1, squared.size() / 10);
+  std::nth_element(squared.begin(), squared.begin() + worst - 1, squared.end(), std::greater<>());
+  double total = 0, top = 0;
+  for (size_t k = 0; k < squared.size(); ++k) (k < worst ? top : total) += squared[k];
+  total += top;
+  return total > 0 ? top / total : 0.0;
+}
+
+/// The retry of a rigid fit (with or without a limit K) from the dense affine fit (RefineOptions::no_affine_retry).
+/// Where the poses are too few to show the bone count (4H ≥ 3P), a rigid fit can stall short of an exact rig that the
+/// dense affine fit reaches: its Step 2 has only the starts made of rigid motions (ClosestFlatOptions::rigid_starts),
+/// and the rigid refinement from their flat ends in another basin. Random exact rigs (`hyperskin_bench --exact-rigs
+/// 300`, seeds 4–6, which no rule was tuned on): a 7-bone tube with 4 poses and a bone moving in 2 of them (`--rigid`
+/// E_RMS 0.0129, `-K 4` 0.0131), a warped 7-bone tube like it (0.00122) and 4 pieces of 10 bones in all with 10 poses
+/// (0.00132), where the dense fit is exact (its rigid retry from Step 3's rig on the first two, the start from the
+/// pieces fitted apart on the third) and the rigid refinement from its rig ends at 3.6e-5 to 9.4e-5 (8.5e-8 on the
+/// pieces). So: the dense affine fit of H handles with the default Steps 2 and 3 (not rigid_starts or coarse_only; its
+/// own retries, not the searches over handle counts), and where it is exact, the fit's own refinement from its rig.
+/// The dense fit costs about as much as the rigid one, and on a noisy animation it is not exact either: so it runs
+/// only where the rigid rig's error does not look like noise's. Noise spreads its error over the vertices
+/// (worst_tenth_share below kAffineRetryShare), and limits the rig and its flat alike: on 48 noisy few-pose fits
+/// (those of worst_tenth_share, `--rigid` and `-K 4`) the rig ended at 0.80 to 1.45 times its flat. The retry runs
+/// where the share is at least kAffineRetryShare or the rig is below kAffineRetryRatio times its flat (the rigid
+/// starts' flat poor, and the basin found from it perhaps too): the four above had shares of 0.52 to 0.74 and ratios
+/// of 0.019 to 6. Not where the rig is far above its flat with its error spread: a rigid fit of an animation that is
+/// not rigid ends so, with its flat near the affine one (an affine tube of synthetic.h, 6 bones and 4 poses: 4.1 to
+/// 4.9e5 times, shares 0.20 to 0.21), and would pay for a dense fit for nothing. One rigid tube of that kind
+/// (tests/exact_rigs.h: tube_with_a_bone_moving_twice, 7 bones, 32 rings, seed 1) that stalled at 1.12, 22 times its
+/// flat with a share of 0.27, is left so, where the retry would end at 5.9e-5. Without the test those 24 rigid fits
+/// took 9.0 → 21.9 s for the same rigs.
+/// Returns that rig and its E_RMS, or nothing; `outcome` says how far it went ("like noise" where the test stopped it;
+/// "not exact", also where the dense fit failed; "refined"; "stopped" where the fit was asked to stop).
+/// @param[in] unit        the animation in the fit's normalised coordinates
+/// @param[in] options     the fit's effective options (refine.rigid set)
+/// @param[in] rig_e_rms   the rigid rig's E_RMS, and flat_e_rms its flat's (Step 2)
+/// @param[in] vertex_rms  the rigid rig's Metrics::vertex_rms
+/// @param[in] clusters    Step 2's rigid k-means on all vertices, or null (refine_rig)
+std::optional<RigAndError> refine_from_affine(const Animation& unit, const FitOptions& options,
+                                              double rig_e_rms, double flat_e_rms, const Eigen::VectorXd& vertex_rms,
+                                              const RigidClusters* clusters, const ProgressCallback& relay,
+                                              std::string& outcome) {
+  if (worst_tenth_share(vertex_rms) < kAffineRetryShare && !(rig_e_rms < kAffineRetryRatio * flat_e_rms)) {
+    outcome = "like noise";
+    return std::nullopt;
+  }
+  bool stop = false;
+  const ProgressCallback labelled = prefixed(relay, "(from an affine rig) ", stop);  // (its events, named so)
+  outcome = "stopped";
+  FitOptions affine = options;
+  affine.refine.rigid = false;
+  affine.refine.max_influences = 0;
+  affine.closest_flat.rigid_starts = false;  // (what effective_options sets for a rigid fit, undone)
+  affine.closest_flat.coarse_only = false;
+  affine.simplex.coarse_only = false;
+  affine.skeleton = SkeletonOptions{};
+  FitResult dense;
+  try {
+    dense = fit_animation(unit, affine, labelled, false);
+  } catch (const Error&) {  // (the rigid fit stands)
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  if (stop || dense.stopped_early) return std::nullopt;
+  if (!(dense.metrics.e_rms <= kExactERms)) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  RefineResult run;
+  try {
+    run = refine_rig(unit, dense.rig, options.refine, labelled, clusters);
+  } catch (const Error&) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  if (stop) return std::nullopt;
+  outcome = "refined";
+  const double error = compare_to_rig(unit.rest, unit.poses, run.rig).e_rms;
+  return RigAndError{std::move(run.rig), error};
 }
 
 /// The retry of an affine fit through one handle more (RefineOptions::no_extra_handle_retry). Where the poses are too
@@ -494,6 +587,28 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
                                 : outcome == "stopped" ? "retry " + with + ": stopped"
                                 : outcome == "no gain" ? "no retry " + with + ": their flat is not far lower"
                                                        : "no retry " + with + ": their fit is not exact either";
+    relay(Progress{"refine", message, 0, kept ? retried->e_rms : rig_e_rms, result.seconds_refine, true});
+    if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
+  }
+  // A rigid fit (with or without a limit K) with few poses (4H ≥ 3P) that is still not exact: the retry from the dense
+  // affine fit (refine_from_affine).
+  if (retry_exact && refine.rigid && !refine.no_affine_retry && refine.max_iterations > 0 && refine.smoothness == 0 &&
+      !refine.solve_rest && detail::small_problem(n, P, H) && !stop && rig_e_rms > kExactERms && 4 * H >= 3 * P) {
+    t = std::chrono::steady_clock::now();
+    std::string outcome;
+    const Eigen::VectorXd vertex_rms = compare_to_rig(unit.rest, unit.poses, result.rig).vertex_rms;
+    std::optional<RigAndError> retried =
+        refine_from_affine(unit, options, rig_e_rms, result.flat_e_rms, vertex_rms, &step2.rigid_clusters, relay,
+                           outcome);
+    const bool kept = retried && !stop && retried->e_rms < rig_e_rms;
+    result.affine_retry = kept ? "kept" : outcome == "refined" ? "dropped" : outcome;
+    result.seconds_refine += seconds_since(t);
+    const std::string message =
+        kept                      ? "retried from an affine rig: better, kept"
+        : outcome == "refined"    ? "retried from an affine rig: not better"
+        : outcome == "stopped"    ? "retry from an affine rig: stopped"
+        : outcome == "like noise" ? "no retry from an affine rig: its error is like noise's"
+                                  : "no retry from an affine rig: the dense fit is not exact either";
     relay(Progress{"refine", message, 0, kept ? retried->e_rms : rig_e_rms, result.seconds_refine, true});
     if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
   }

@@ -636,7 +636,7 @@ TEST_F(Cli, EveryDeclaredOptionIsInTheHelpWithItsDefaultAndInTheReport) {
     }
     EXPECT_NE(report.find("\"" + std::string(info.name) + "\": "), std::string::npos) << info.name << " not in report";
   });
-  EXPECT_EQ(count, 36);
+  EXPECT_EQ(count, 37);
 }
 
 TEST_F(Cli, ByDefaultOneLinePerStageAndTheLastNamesTheFiles) {

@@ -3,8 +3,13 @@
 /// Animations that are exactly linear blend skinning, for the exact-rig tests (issue 17): tubes of synthetic.h with
 /// rigid (or affine) bones, and several of them side by side as one mesh of separate pieces.
 
+#include <hyperskin/skinning.h>
 #include <hyperskin/synthetic.h>
+#include <hyperskin/types.h>
 
+#include <Eigen/Dense>
+
+#include <algorithm>
 #include <vector>
 
 namespace hyperskin::test {
@@ -23,6 +28,19 @@ inline SyntheticAnimation tube(int handles, int poses, unsigned seed, int rings,
   so.max_angle = max_angle;
   so.weight_cutoff = cutoff;
   return make_synthetic_animation(so);
+}
+
+/// A tube of `handles` rigid bones with `rings` rings of 16 vertices and weights cut off below `cutoff`, whose bone
+/// `seed % handles` turns in 2 of the `poses` poses only (1 and poses / 2 + 1; elsewhere its rotation is the identity,
+/// its translation kept), as a quarter of hyperskin_bench's random exact rigs.
+inline SyntheticAnimation tube_with_a_bone_moving_twice(int handles, int poses, unsigned seed, int rings,
+                                                        double max_angle, double cutoff) {
+  SyntheticAnimation s = tube(handles, poses, seed, rings, max_angle, cutoff, 0.0);
+  const int j = static_cast<int>(seed % static_cast<unsigned>(handles));
+  for (int p = 0; p < poses; ++p)
+    if (p % std::max(1, poses / 2) != 1) set_transform_at(s.truth.transforms, p, j, Eigen::Matrix3d::Identity());
+  s.animation.poses = skin(s.animation.rest, s.truth);
+  return s;
 }
 
 /// A tube of `handles` rigid bones with `rings` rings of 16 vertices.

@@ -743,6 +743,66 @@ TEST(ExactRig, AffineTubesWithFewPosesThroughOneHandleMore) {
   EXPECT_GE(exact, std::max(1, poor - 1));
 }
 
+// Where the poses are too few to show the bone count (4H ≥ 3P), a rigid fit can stall where the dense affine fit is
+// exact: the rigid refinement from that rig comes back to an exact rigid one (fit.cpp: refine_from_affine). Of 54
+// rigid tubes of 6 to 8 bones with 4 poses and a bone that turns in 2 of them (0.05 rad, 16, 24 and 32 rings, seeds
+// 1–6), the first below stalled without the retry (GCC with -march=native: 0.0046; with it 5.9e-5), with -K 4 as
+// well (0.0083 → 8.8e-7); the second (1.12) is left by the retry's test.
+TEST(ExactRig, RigidFitsWithFewPosesRetriedFromTheDenseFit) {
+  // Noisy: the rig's error is like noise's (spread over the vertices, near its flat's), so the retry stops at its test
+  // and the rig is the same.
+  SyntheticOptions so;
+  so.handles = 6;
+  so.poses = 4;
+  so.rings = 24;
+  so.segments = 16;
+  so.affine = 0;
+  so.noise = 1e-3;
+  const Animation noisy = make_synthetic_animation(so).animation;
+  FitOptions fo;
+  fo.handles = 6;
+  fo.refine.rigid = true;
+  const FitResult tried = fit(noisy, fo);
+  EXPECT_GT(tried.metrics.e_rms, 1e-3);
+  EXPECT_EQ(tried.affine_retry, "like noise");
+  fo.refine.no_affine_retry = true;
+  EXPECT_EQ(tried.metrics.e_rms, fit(noisy, fo).metrics.e_rms);
+  // With enough poses (4H < 3P) it does not apply.
+  so.poses = 10;
+  fo.refine.no_affine_retry = false;
+  EXPECT_EQ(fit(make_synthetic_animation(so).animation, fo).affine_retry, "");
+  // The exact rigs.
+  int poor = 0, exact = 0;
+  for (const auto& [rings, influences] : {std::pair{24, 0}, std::pair{24, 4}}) {
+    const Animation a = test::tube_with_a_bone_moving_twice(7, 4, 1, rings, 0.05, 0.05).animation;
+    FitOptions rigid;
+    rigid.handles = 7;
+    rigid.refine.rigid = true;
+    rigid.refine.max_influences = influences;
+    rigid.refine.no_affine_retry = true;
+    const FitResult without = fit(a, rigid);
+    EXPECT_EQ(without.affine_retry, "");
+    if (without.metrics.e_rms < 1e-3) continue;  // (which fits stall moves with rounding)
+    ++poor;
+    rigid.refine.no_affine_retry = false;
+    const FitResult with = fit(a, rigid);
+    expect_valid_weights(with.rig.weights);
+    EXPECT_LE(with.metrics.e_rms, without.metrics.e_rms);
+    EXPECT_NE(with.affine_retry, "");
+    EXPECT_EQ(with.affine_retry == "kept", with.metrics.e_rms < without.metrics.e_rms);
+    for (int i = 0; i < with.rig.weights.rows() && influences > 0; ++i)
+      EXPECT_LE((with.rig.weights.row(i).array() > 0).count(), influences) << "vertex " << i;
+    for (int p = 0; p < 4; ++p)  // (still rigid)
+      for (int j = 0; j < 7; ++j) {
+        const Eigen::Matrix3d r = transform_at(with.rig.transforms, p, j).leftCols<3>();
+        EXPECT_LT((r.transpose() * r - Eigen::Matrix3d::Identity()).norm(), 1e-9) << "pose " << p << ", handle " << j;
+      }
+    exact += with.metrics.e_rms < 1e-3;
+  }
+  if (poor == 0) GTEST_SKIP() << "neither exact rig stalled without the retry in this build";
+  EXPECT_GE(exact, std::max(1, poor - 1));
+}
+
 // The issue asks for an exact rig of at most H bones to come back exact, so also with more handles than bones (a user
 // rarely knows the count). Any flat that holds the bones' flat then fits, and Step 2 converged to one that does not
 // hold the bones: the dense fits passed, but the rigid refinement missed them. The start from the blend structure
@@ -934,6 +994,7 @@ TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
     expect_valid_weights(with.rig.weights);
     if (seed == 3) continue;
     fo.refine.newton_steps = 0;
+    fo.refine.no_affine_retry = true;  // (whose dense fit takes the steps, and mends these too)
     const FitResult without = fit(a, fo);
     EXPECT_TRUE(without.refine_newton_history.empty());
     crawled += without.metrics.e_rms > 1e-3;

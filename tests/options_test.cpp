@@ -38,8 +38,8 @@ TEST(Options, EveryOptionHasAUniqueNameAHelpLineAndADefaultInItsRange) {
     EXPECT_TRUE(info.range.contains(static_cast<double>(*value))) << info.name << " = " << *value;
     EXPECT_EQ(find_option(info.name), &info) << info.name;
   });
-  // FitOptions' own 2, Step 1's 2, Step 2's 12, Step 3's 7, the refinement's 10, the skeleton's 3.
-  EXPECT_EQ(count, 36);
+  // FitOptions' own 2, Step 1's 2, Step 2's 12, Step 3's 7, the refinement's 11, the skeleton's 3.
+  EXPECT_EQ(count, 37);
   EXPECT_EQ(find_option("no_such_option"), nullptr);
   EXPECT_NO_THROW(validate(defaults));
 }

@@ -186,7 +186,7 @@ TEST(Report, RecordsEveryOptionTheFitAndItsMetrics) {
     EXPECT_EQ(place[std::string(info.name)].get<std::remove_cvref_t<decltype(*value)>>(), *value) << info.name;
     ++checked;
   });
-  EXPECT_EQ(checked, 36);
+  EXPECT_EQ(checked, 37);
   EXPECT_EQ(report["parameters"]["refine"]["smooth"], 2.5);
   EXPECT_EQ(report["metrics"]["e_rms"], r.metrics.e_rms);
   EXPECT_EQ(report["inputs"]["vertices"], a.num_vertices());

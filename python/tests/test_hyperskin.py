@@ -253,7 +253,7 @@ def test_every_option_is_a_keyword_with_its_declared_default():
     import inspect
 
     parameters = inspect.signature(hyperskin.fit).parameters
-    assert len(hyperskin.OPTIONS) == 36
+    assert len(hyperskin.OPTIONS) == 37
     for name, (section, default, help) in hyperskin.OPTIONS.items():
         assert name in parameters, name
         assert parameters[name].default == default, name

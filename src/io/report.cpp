@@ -122,6 +122,7 @@ std::string fit_report_json(const Animation& animation, const FitOptions& option
     report["closest_flat"]["refit_without_extra_starts"] = result.refit_without_extra_starts;
   if (!result.rigid_retry.empty()) report["refine"]["rigid_retry"] = result.rigid_retry;  // (only where it applies)
   if (!result.extra_handle_retry.empty()) report["refine"]["extra_handle_retry"] = result.extra_handle_retry;
+  if (!result.affine_retry.empty()) report["refine"]["affine_retry"] = result.affine_retry;
   if (!run.command_line.empty()) report["command_line"] = run.command_line;
   if (run.target_error > 0) {
     json steps = json::array();
