@@ -227,11 +227,13 @@ std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& s
   return RigAndError{std::move(affine_run.rig), error};
 }
 
-/// The share of the squared error Σ_i vertex_rms_i² that the worst tenth of the vertices carry (at least one vertex).
+/// The share of the squared error Σ_i vertex_rms_i² that the worst tenth of the vertices carry (at least one vertex;
+/// 1 where an error is not finite).
 /// Noise on an animation that a rig otherwise fits spreads its error over every vertex: about 0.2 on 24 rigid fits of
 /// few-pose exact rigs with noise of 1e-5 and 1e-4 of the diagonal on the poses (0.18 to 0.36). A rig that stalled in
 /// a wrong basin errs where it is wrong: 0.52 to 0.74 on the four rigid fits of refine_from_affine's comment.
 double worst_tenth_share(const Eigen::VectorXd& vertex_rms) {
+  if (!vertex_rms.allFinite()) return 1.0;  // (a rig that is not finite somewhere: not noise)
   std::vector<double> squared(vertex_rms.size());
   for (Eigen::Index i = 0; i < vertex_rms.size(); ++i) squared[i] = vertex_rms(i) * vertex_rms(i);
   const size_t worst = std::max<size_t>(1, squared.size() / 10);
@@ -244,14 +246,16 @@ double worst_tenth_share(const Eigen::VectorXd& vertex_rms) {
 
 /// The retry of a rigid fit (with or without a limit K) from the dense affine fit (RefineOptions::no_affine_retry).
 /// Where the poses are too few to show the bone count (4H ≥ 3P), a rigid fit can stall short of an exact rig that the
-/// dense affine fit reaches: its Step 2 has only the starts made of rigid motions (ClosestFlatOptions::rigid_starts),
-/// and the rigid refinement from their flat ends in another basin. Random exact rigs (`hyperskin_bench --exact-rigs
-/// 300`, seeds 4–6, which no rule was tuned on): a 7-bone tube with 4 poses and a bone moving in 2 of them (`--rigid`
-/// E_RMS 0.0129, `-K 4` 0.0131), a warped 7-bone tube like it (0.00122) and 4 pieces of 10 bones in all with 10 poses
-/// (0.00132), where the dense fit is exact (its rigid retry from Step 3's rig on the first two, the start from the
-/// pieces fitted apart on the third) and the rigid refinement from its rig ends at 3.6e-5 to 9.4e-5 (8.5e-8 on the
-/// pieces). So: the dense affine fit of H handles with the default Steps 2 and 3 (not rigid_starts or coarse_only; its
-/// own retries, not the searches over handle counts), and where it is exact, the fit's own refinement from its rig.
+/// dense affine fit reaches: its Step 2 (ClosestFlatOptions::rigid_starts) has neither the start from the mesh's pieces
+/// fitted apart nor the longer iterations of small affine fits, no retry from the rigid refinement of a dense Step 3's
+/// rig follows, and the rigid refinement from its flat ends in another basin. Random exact rigs (`hyperskin_bench
+/// --exact-rigs 300`, seeds 4–6, which no rule was tuned on): a 7-bone tube with 4 poses and a bone turning in 2 of
+/// them (`--rigid` E_RMS 0.0129, `-K 4` 0.0131), a warped 7-bone tube like it (0.00122) and 4 pieces of 10 bones in all
+/// with 10 poses (0.00132), where the dense fit is exact (through its retry from a rigid rig on the first two, the
+/// start from the pieces fitted apart on the third) and the rigid refinement from its rig ends at 3.7e-5 to 9.4e-5
+/// (8.7e-8 on the pieces). So: the dense affine fit of H handles with all of Step 2's starts and Step 3 on all vertices
+/// (not rigid_starts, coarse_only or no_extra_starts; its retry from a rigid rig whatever no_rigid_retry says, which is
+/// for affine fits; the fit's other options), and where it is exact, the fit's own refinement from its rig.
 /// The dense fit costs about as much as the rigid one, and on a noisy animation it is not exact either: so it runs
 /// only where the rigid rig's error does not look like noise's. Noise spreads its error over the vertices
 /// (worst_tenth_share below kAffineRetryShare), and limits the rig and its flat alike: on 48 noisy few-pose fits
@@ -265,7 +269,8 @@ double worst_tenth_share(const Eigen::VectorXd& vertex_rms) {
 /// flat with a share of 0.27, is left so, where the retry would end at 5.9e-5. Without the test those 24 rigid fits
 /// took 9.0 → 21.9 s for the same rigs.
 /// Returns that rig and its E_RMS, or nothing; `outcome` says how far it went ("like noise" where the test stopped it;
-/// "not exact", also where the dense fit failed; "refined"; "stopped" where the fit was asked to stop).
+/// "not exact", also where the dense fit or the refinement from it failed; "refined"; "stopped" where the fit was
+/// asked to stop).
 /// @param[in] unit        the animation in the fit's normalised coordinates
 /// @param[in] options     the fit's effective options (refine.rigid set)
 /// @param[in] rig_e_rms   the rigid rig's E_RMS, and flat_e_rms its flat's (Step 2)
@@ -287,7 +292,9 @@ std::optional<RigAndError> refine_from_affine(const Animation& unit, const FitOp
   affine.refine.max_influences = 0;
   affine.closest_flat.rigid_starts = false;  // (what effective_options sets for a rigid fit, undone)
   affine.closest_flat.coarse_only = false;
+  affine.closest_flat.no_extra_starts = false;  // (set where fit() fits again without them: the pieces' start is one)
   affine.simplex.coarse_only = false;
+  affine.refine.no_rigid_retry = false;
   affine.skeleton = SkeletonOptions{};
   FitResult dense;
   try {
@@ -591,9 +598,10 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
     if (kept) result.rig = std::move(retried->rig), rig_e_rms = retried->e_rms;
   }
   // A rigid fit (with or without a limit K) with few poses (4H ≥ 3P) that is still not exact: the retry from the dense
-  // affine fit (refine_from_affine).
+  // affine fit (refine_from_affine). Not with 3P + 1 handles, whose dense fit is exact on any animation.
   if (retry_exact && refine.rigid && !refine.no_affine_retry && refine.max_iterations > 0 && refine.smoothness == 0 &&
-      !refine.solve_rest && detail::small_problem(n, P, H) && !stop && rig_e_rms > kExactERms && 4 * H >= 3 * P) {
+      !refine.solve_rest && detail::small_problem(n, P, H) && !stop && rig_e_rms > kExactERms && 4 * H >= 3 * P &&
+      H < 3 * P + 1) {
     t = std::chrono::steady_clock::now();
     std::string outcome;
     const Eigen::VectorXd vertex_rms = compare_to_rig(unit.rest, unit.poses, result.rig).vertex_rms;

@@ -746,8 +746,8 @@ TEST(ExactRig, AffineTubesWithFewPosesThroughOneHandleMore) {
 // Where the poses are too few to show the bone count (4H ≥ 3P), a rigid fit can stall where the dense affine fit is
 // exact: the rigid refinement from that rig comes back to an exact rigid one (fit.cpp: refine_from_affine). Of 54
 // rigid tubes of 6 to 8 bones with 4 poses and a bone that turns in 2 of them (0.05 rad, 16, 24 and 32 rings, seeds
-// 1–6), the first below stalled without the retry (GCC with -march=native: 0.0046; with it 5.9e-5), with -K 4 as
-// well (0.0083 → 8.8e-7); the second (1.12) is left by the retry's test.
+// 1–6), the one below stalled without the retry (GCC with -march=native: 0.0046; with it 5.9e-5), with -K 4 as well
+// (0.0083 → 8.8e-7).
 TEST(ExactRig, RigidFitsWithFewPosesRetriedFromTheDenseFit) {
   // Noisy: the rig's error is like noise's (spread over the vertices, near its flat's), so the retry stops at its test
   // and the rig is the same.
@@ -773,8 +773,8 @@ TEST(ExactRig, RigidFitsWithFewPosesRetriedFromTheDenseFit) {
   EXPECT_EQ(fit(make_synthetic_animation(so).animation, fo).affine_retry, "");
   // The exact rigs.
   int poor = 0, exact = 0;
-  for (const auto& [rings, influences] : {std::pair{24, 0}, std::pair{24, 4}}) {
-    const Animation a = test::tube_with_a_bone_moving_twice(7, 4, 1, rings, 0.05, 0.05).animation;
+  const Animation a = test::tube_with_a_bone_moving_twice(7, 4, 1, 24, 0.05, 0.05).animation;
+  for (const int influences : {0, 4}) {
     FitOptions rigid;
     rigid.handles = 7;
     rigid.refine.rigid = true;
@@ -994,7 +994,7 @@ TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
     expect_valid_weights(with.rig.weights);
     if (seed == 3) continue;
     fo.refine.newton_steps = 0;
-    fo.refine.no_affine_retry = true;  // (whose dense fit takes the steps, and mends these too)
+    fo.refine.no_affine_retry = true;  // (the dense fit is exact on these, and the rigid passes from its rig too)
     const FitResult without = fit(a, fo);
     EXPECT_TRUE(without.refine_newton_history.empty());
     crawled += without.metrics.e_rms > 1e-3;
