@@ -484,17 +484,16 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // A mesh of several pieces: the flat through theirs, each fitted apart (pieces_flat). Random exact rigs
       // (`hyperskin_bench --exact-rigs 300`, seeds 1–3): the 5 dense misses of 2–4 pieces exact, no fit above 1e-3
       // that was not, the 900 dense fits 98.7 → 69.4 s; four pieces of 3, 2, 2 and 2 affine bones with 4 and 6 poses
-      // (tests/exact_rigs.h, seeds 1–8): 11 of 64 dense fits above 1e-3 before, none now. Not with rigid_starts:
-      // there it won on noisy pieces and the rigid fits ended up to 6 % higher (12 of 32 higher, 6 lower).
-      // (Every vertex in a face: a stray vertex would be a piece of its own, and take a handle.)
-      if (small && !options.rigid_starts && !stop && !(e_rms(best.state.error) < kExactStart) &&
-          animation.faces.rows() > 0 && vertex_transforms.cols() == n) {
-        const detail::Graph graph = detail::mesh_graph(n, animation.faces);
-        int pieces = 0;
-        const std::vector<int> piece = detail::connected_components(graph, n, pieces);
-        bool stray = false;
-        for (int i = 0; i < n && !stray; ++i) stray = graph.degree(i) == 0;
-        if (pieces >= 2 && pieces <= handles && !stray) {
+      // (tests/exact_rigs.h, seeds 1–8): 11 of 64 dense fits above 1e-3 before, none now. With rigid_starts it is
+      // kept only where it is exact (below kExactStart): as one more candidate it won on noisy pieces and the rigid
+      // fits ended up to 6 % higher (12 of 32 higher, 6 lower), while without it 9 rigid fits of 3 and 4 pieces with
+      // 4 to 10 poses stalled at E_RMS 0.42 to 8.2 (random exact rigs, seeds 7–12), all exact with it. On 24 noisy
+      // rigid fits of pieces it is never exact: it costs the pieces' fits (27.4 → 27.9 s).
+      if (small && !stop && !(e_rms(best.state.error) < kExactStart) &&
+          vertex_transforms.cols() == n) {
+        std::vector<int> piece;
+        const int pieces = detail::mesh_pieces(n, animation.faces, piece);
+        if (pieces >= 2 && pieces <= handles) {
           auto relay = [&](const Progress& event) {
             Progress e = event;
             e.seconds = seconds();
@@ -504,9 +503,12 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
           Eigen::MatrixXd flat =
               pieces_flat(animation, vertex_transforms, vertex_errors, handles, options, piece, pieces, relay);
           if (flat.size() > 0) FlatSolver::normalize(flat);
-          if (flat.size() > 0 && flat.allFinite())
-            try_start(solver.evaluate(solver.to_rows(flat), weighted), 0.0, "pieces",
-                      "start from the mesh's " + std::to_string(pieces) + " pieces fitted apart");
+          if (flat.size() > 0 && flat.allFinite()) {
+            State s = solver.evaluate(solver.to_rows(flat), weighted);
+            if (!options.rigid_starts || e_rms(s.error) < kExactStart)
+              try_start(std::move(s), 0.0, "pieces",
+                        "start from the mesh's " + std::to_string(pieces) + " pieces fitted apart");
+          }
         }
       }
       if (small && !stop && !(e_rms(best.state.error) < kExactStart)) {

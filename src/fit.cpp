@@ -56,10 +56,10 @@ constexpr double kRigidRetryERms = 0.1;
 constexpr int kThroughMoreTestIterations = 100;
 constexpr double kThroughMoreGain = 0.5;
 constexpr int kThroughMoreCandidates = 2;
-/// The retry of a rigid fit from the dense affine fit (refine_from_affine) runs where the worst tenth of the vertices
-/// carry at least kAffineRetryShare of the rig's squared error (worst_tenth_share), or where the rig's E_RMS is below
+/// The retry of a rigid fit from the dense affine fit (refine_from_affine) runs where the best half of the vertices
+/// carry less than kAffineRetryShare of the rig's squared error (best_half_share), or where the rig's E_RMS is below
 /// kAffineRetryRatio times its flat's.
-constexpr double kAffineRetryShare = 0.45;
+constexpr double kAffineRetryShare = 0.15;
 constexpr double kAffineRetryRatio = 0.5;
 
 FitResult fit_animation(const Animation& animation, const FitOptions& options, const ProgressCallback& progress,
@@ -227,46 +227,74 @@ std::optional<RigAndError> refine_from_rigid(const Animation& unit, const Rig& s
   return RigAndError{std::move(affine_run.rig), error};
 }
 
-/// The share of the squared error Σ_i vertex_rms_i² that the worst tenth of the vertices carry (at least one vertex;
-/// 1 where an error is not finite).
-/// Noise on an animation that a rig otherwise fits spreads its error over every vertex: about 0.2 on 24 rigid fits of
-/// few-pose exact rigs with noise of 1e-5 and 1e-4 of the diagonal on the poses (0.18 to 0.36). A rig that stalled in
-/// a wrong basin errs where it is wrong: 0.52 to 0.74 on the four rigid fits of refine_from_affine's comment.
-double worst_tenth_share(const Eigen::VectorXd& vertex_rms) {
-  if (!vertex_rms.allFinite()) return 1.0;  // (a rig that is not finite somewhere: not noise)
+/// The fit that a retry needs to be exact: fit_animation without its retries (retry_exact false). Returns it, or
+/// nothing where it failed or ends above kExactERms (`outcome` "not exact") or was asked to stop (`stop`, which
+/// `progress` sets; `outcome` as it was).
+std::optional<FitResult> exact_fit(const Animation& unit, const FitOptions& options, const ProgressCallback& progress,
+                                   const bool& stop, std::string& outcome) {
+  FitResult fitted;
+  try {
+    fitted = fit_animation(unit, options, progress, false);
+  } catch (const Error&) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  if (stop || fitted.stopped_early) return std::nullopt;
+  if (!(fitted.metrics.e_rms <= kExactERms)) {
+    outcome = "not exact";
+    return std::nullopt;
+  }
+  return fitted;
+}
+
+/// The share of the squared error Σ_i vertex_rms_i² that the best half of the vertices carry (the ⌊N/2⌋ smallest; 0
+/// where an error is not finite, 1 where all are 0).
+/// Noise on an animation that a rig otherwise fits spreads its error over every vertex, and so does a rigid rig of an
+/// animation that is not rigid: 0.17 to 0.39 on 95 of 96 rigid fits (`--rigid` and `-K 4`) of few-pose exact rigs
+/// with noise of 1e-5 and 1e-4 of the diagonal on the poses (the 96th stalled at 2.3 times the noise's E_RMS: 0.06),
+/// 0.23 to 0.36 on 30 rigid fits of affine ones (an i.i.d. Gaussian error of 12 coordinates per vertex gives about a
+/// third). A rig that stalled in a wrong basin errs where it is wrong:
+/// 0.0045 to 0.15 in 13 of the 16 stalled rigid fits measured (refine_from_affine; 0.19 to 0.25 in the other three).
+double best_half_share(const Eigen::VectorXd& vertex_rms) {
+  if (!vertex_rms.allFinite()) return 0.0;  // (a rig that is not finite somewhere: not noise)
   std::vector<double> squared(vertex_rms.size());
   for (Eigen::Index i = 0; i < vertex_rms.size(); ++i) squared[i] = vertex_rms(i) * vertex_rms(i);
-  const size_t worst = std::max<size_t>(1, squared.size() / 10);
-  std::nth_element(squared.begin(), squared.begin() + worst - 1, squared.end(), std::greater<>());
-  double total = 0, top = 0;
-  for (size_t k = 0; k < squared.size(); ++k) (k < worst ? top : total) += squared[k];
-  total += top;
-  return total > 0 ? top / total : 0.0;
+  const size_t best = squared.size() / 2;
+  std::nth_element(squared.begin(), squared.begin() + best, squared.end());
+  double total = 0, low = 0;
+  for (size_t k = 0; k < squared.size(); ++k) (k < best ? low : total) += squared[k];
+  total += low;
+  return total > 0 ? low / total : 1.0;
 }
 
 /// The retry of a rigid fit (with or without a limit K) from the dense affine fit (RefineOptions::no_affine_retry).
 /// Where the poses are too few to show the bone count (4H ≥ 3P), a rigid fit can stall short of an exact rig that the
-/// dense affine fit reaches: its Step 2 (ClosestFlatOptions::rigid_starts) has neither the start from the mesh's pieces
-/// fitted apart nor the longer iterations of small affine fits, no retry from the rigid refinement of a dense Step 3's
-/// rig follows, and the rigid refinement from its flat ends in another basin. Random exact rigs (`hyperskin_bench
-/// --exact-rigs 300`, seeds 4–6, which no rule was tuned on): a 7-bone tube with 4 poses and a bone turning in 2 of
-/// them (`--rigid` E_RMS 0.0129, `-K 4` 0.0131), a warped 7-bone tube like it (0.00122) and 4 pieces of 10 bones in all
-/// with 10 poses (0.00132), where the dense fit is exact (through its retry from a rigid rig on the first two, the
-/// start from the pieces fitted apart on the third) and the rigid refinement from its rig ends at 3.7e-5 to 9.4e-5
-/// (8.7e-8 on the pieces). So: the dense affine fit of H handles with all of Step 2's starts and Step 3 on all vertices
-/// (not rigid_starts, coarse_only or no_extra_starts; its retry from a rigid rig whatever no_rigid_retry says, which is
-/// for affine fits; the fit's other options), and where it is exact, the fit's own refinement from its rig.
-/// The dense fit costs about as much as the rigid one, and on a noisy animation it is not exact either: so it runs
-/// only where the rigid rig's error does not look like noise's. Noise spreads its error over the vertices
-/// (worst_tenth_share below kAffineRetryShare), and limits the rig and its flat alike: on 48 noisy few-pose fits
-/// (those of worst_tenth_share, `--rigid` and `-K 4`) the rig ended at 0.80 to 1.45 times its flat. The retry runs
-/// where the share is at least kAffineRetryShare or the rig is below kAffineRetryRatio times its flat (the rigid
-/// starts' flat poor, and the basin found from it perhaps too): the four above had shares of 0.52 to 0.74 and ratios
-/// of 0.019 to 6. Not where the rig is far above its flat with its error spread: a rigid fit of an animation that is
-/// not rigid ends so, with its flat near the affine one (an affine tube of synthetic.h, 6 bones and 4 poses: 4.1 to
-/// 4.9e5 times, shares 0.20 to 0.21), and would pay for a dense fit for nothing. One rigid tube of that kind
-/// (tests/exact_rigs.h: tube_with_a_bone_moving_twice, 7 bones, 32 rings, seed 1) that stalled at 1.12, 22 times its
-/// flat with a share of 0.27, is left so, where the retry would end at 5.9e-5. Without the test those 24 rigid fits
+/// dense affine fit reaches: its Step 2 (ClosestFlatOptions::rigid_starts) has the start from the mesh's pieces fitted
+/// apart only where it is exact and not the longer iterations of small affine fits, no retry from the rigid refinement
+/// of a dense Step 3's rig follows, and the rigid refinement from its flat ends in another basin. Random exact rigs
+/// (`hyperskin_bench --exact-rigs 300`, seeds 4–6, which no rule was tuned on): a 7-bone tube with 4 poses and a bone
+/// turning in 2 of them (`--rigid` E_RMS 0.0129, `-K 4` 0.0131), a warped 7-bone tube like it (0.00122) and 4 pieces of
+/// 10 bones in all with 10 poses (0.00132), where the dense fit is exact (through its retry from a rigid rig on the
+/// first two, the start from the pieces fitted apart on the third) and the rigid refinement from its rig ends at 3.7e-5
+/// to 9.4e-5 (8.7e-8 on the pieces). So: the dense affine fit of H handles with all of Step 2's starts and Step 3 on
+/// all vertices (not rigid_starts, coarse_only or no_extra_starts; its retry from a rigid rig whatever no_rigid_retry
+/// says, which is for affine fits; the fit's other options), and where it is exact, the fit's own refinement from its
+/// rig.
+/// The dense fit costs about as much as the rigid one, and on a noisy animation it is not exact either: so it runs only
+/// where the rigid rig's error does not look like noise's. Noise spreads its error over the vertices, and so does a
+/// rigid fit of an animation that is not rigid (best_half_share at least 0.17 on 125 such fits; the 126th, a noisy fit
+/// stalled at 2.3 times the noise's E_RMS, had 0.06 and is retried, as under the earlier test); noise limits the rig
+/// and its flat alike (on 48 noisy few-pose fits the rig ended at 0.80 to 1.45 times its flat, while a rigid fit of an
+/// affine animation can end at any multiple of its flat, 1.0 to 8.5e5 on 30 of them). The retry runs where the best
+/// half of the vertices carry less than kAffineRetryShare of the squared error, or the rig is below kAffineRetryRatio
+/// times its flat (the rigid starts' flat poor, and the basin found from it perhaps too): the four above had shares of
+/// 0.0045 to 0.078 and ratios of 0.019 to 6. Until session 34 the test was the worst tenth's share (at least 0.45 ran
+/// it), which let 10 of the 16 stalled fits of best_half_share's comment through as noise (the best half 3); of the 7
+/// that the best half catches (worst tenths of 0.31 to 0.44, best halves of 0.10 to 0.15), five are of pieces, now
+/// exact from Step 2's start from the pieces anyway, and two the `-K 4` fits of tubes with a bone that turns in 2 of 4
+/// poses (tests/exact_rigs.h, tube_with_a_bone_moving_twice): the 7 bones, 32 rings, seed 1 is now mended (1.98 →
+/// 2.8e-6), the other's dense fit is not exact. That tube's `--rigid` fit (1.12, best half 0.25, 22 times its flat)
+/// still passes as noise, where the retry would end at 5.9e-5. Without a test the 24 noisy `--rigid` fits of seed 1
 /// took 9.0 → 21.9 s for the same rigs.
 /// Returns that rig and its E_RMS, or nothing; `outcome` says how far it went ("like noise" where the test stopped it;
 /// "not exact", also where the dense fit or the refinement from it failed; "refined"; "stopped" where the fit was
@@ -280,7 +308,7 @@ std::optional<RigAndError> refine_from_affine(const Animation& unit, const FitOp
                                               double rig_e_rms, double flat_e_rms, const Eigen::VectorXd& vertex_rms,
                                               const RigidClusters* clusters, const ProgressCallback& relay,
                                               std::string& outcome) {
-  if (worst_tenth_share(vertex_rms) < kAffineRetryShare && !(rig_e_rms < kAffineRetryRatio * flat_e_rms)) {
+  if (!(best_half_share(vertex_rms) < kAffineRetryShare) && !(rig_e_rms < kAffineRetryRatio * flat_e_rms)) {
     outcome = "like noise";
     return std::nullopt;
   }
@@ -296,21 +324,11 @@ std::optional<RigAndError> refine_from_affine(const Animation& unit, const FitOp
   affine.simplex.coarse_only = false;
   affine.refine.no_rigid_retry = false;
   affine.skeleton = SkeletonOptions{};
-  FitResult dense;
-  try {
-    dense = fit_animation(unit, affine, labelled, false);
-  } catch (const Error&) {  // (the rigid fit stands)
-    outcome = "not exact";
-    return std::nullopt;
-  }
-  if (stop || dense.stopped_early) return std::nullopt;
-  if (!(dense.metrics.e_rms <= kExactERms)) {
-    outcome = "not exact";
-    return std::nullopt;
-  }
+  const std::optional<FitResult> dense = exact_fit(unit, affine, labelled, stop, outcome);
+  if (!dense) return std::nullopt;  // (the rigid fit stands)
   RefineResult run;
   try {
-    run = refine_rig(unit, dense.rig, options.refine, labelled, clusters);
+    run = refine_rig(unit, dense->rig, options.refine, labelled, clusters);
   } catch (const Error&) {
     outcome = "not exact";
     return std::nullopt;
@@ -367,18 +385,9 @@ std::optional<RigAndError> through_one_more_handle(const Animation& unit, const 
     outcome = "no gain";
     return std::nullopt;
   }
-  FitResult wider;
-  try {
-    wider = fit_animation(unit, more, labelled, false);
-  } catch (const Error&) {
-    outcome = "not exact";
-    return std::nullopt;
-  }
-  if (stop || wider.stopped_early) return std::nullopt;
-  if (!(wider.metrics.e_rms <= kExactERms)) {
-    outcome = "not exact";
-    return std::nullopt;
-  }
+  const std::optional<FitResult> exact = exact_fit(unit, more, labelled, stop, outcome);
+  if (!exact) return std::nullopt;
+  const FitResult& wider = *exact;
   auto without = [&](int left_out) {
     Rig rig;
     rig.weights.resize(n, H);
@@ -664,10 +673,16 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   // Step 2's start from a rigid refinement of the clusters (small problems only) can win its trial and still lead to
   // a worse rig than the others: where it won and the rig is not exact, the fit without it runs too, and the better
   // rig is kept. (Random exact rigs, `hyperskin_bench --exact-rigs 300`, seeds 1–3: without this refit one `--rigid`
-  // and two `--rigid -K 4` fits that had been exact missed; with it none.)
-  if (!stop && !result.stopped_early && result.start == "refined_clusters" && result.metrics.e_rms > kExactERms &&
+  // and two `--rigid -K 4` fits that had been exact missed; with it none.) So too where a rigid fit's start from the
+  // pieces won (exact, so an exact rig's flat) and the rig is not: the animation is exactly LBS with bones that are
+  // not rigid, and the rigid refinement from the other starts can end lower (30 affine exact rigs of 3 and 4 pieces
+  // fitted with `--rigid` and `-K 4`: 4 of 60 fits 0.9 to 8.3 % higher without this refit, 2 lower).
+  const bool extra_start_won =
+      result.start == "refined_clusters" || (result.start == "pieces" && options.refine.rigid);
+  if (!stop && !result.stopped_early && extra_start_won && result.metrics.e_rms > kExactERms &&
       !options.closest_flat.no_extra_starts) {
-    relay(Progress{"closest_flat", "not exact from the refined start: fitting again without the extra starts", 0,
+    const std::string from = result.start == "pieces" ? "the pieces' start" : "the refined start";
+    relay(Progress{"closest_flat", "not exact from " + from + ": fitting again without the extra starts", 0,
                    result.metrics.e_rms, 0.0, true});
     FitOptions plain = given;
     plain.closest_flat.no_extra_starts = true;

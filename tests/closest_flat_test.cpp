@@ -10,6 +10,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "detail/flat_newton.h"       // the Gauss–Newton steps' budget (src/detail)
 #include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
@@ -546,23 +547,37 @@ TEST(ClosestFlat, PiecesAreTheConnectedComponentsOfTheFaces) {
   piece = detail::connected_components(detail::mesh_graph(n + 1, a.faces), n + 1, count);
   EXPECT_EQ(count, 5);
   EXPECT_EQ(piece[n], 4);
+  // mesh_pieces: the components where every vertex is in a face, else none.
+  EXPECT_EQ(detail::mesh_pieces(n, a.faces, piece), 4);
+  for (int i = 0; i < n; ++i) EXPECT_EQ(piece[i], i / (n / 4)) << "vertex " << i;
+  EXPECT_EQ(detail::mesh_pieces(n + 1, a.faces, piece), 0);
+  EXPECT_EQ(detail::mesh_pieces(n, Eigen::MatrixXi(0, 3), piece), 0);
 }
 
 // A small mesh of several pieces, each with bones of its own, starts from the flat through the pieces' flats, each
 // fitted apart (closest_flat.cpp, pieces_flat): four pieces of 3, 2, 2 and 2 affine bones with 4 poses, whose flats
-// Step 2 had fitted from its other starts to E_RMS 0.024–0.042 (these three seeds' dense fits). Not with rigid_starts
-// (a rigid refinement's Step 2): there it won on noisy pieces and the rigid rigs ended up to 6 % higher.
+// Step 2 had fitted from its other starts to E_RMS 0.024–0.042 (these three seeds' dense fits). With rigid_starts (a
+// rigid refinement's Step 2) only where that flat is exact: as one more candidate it won on noisy pieces and the
+// rigid rigs ended up to 6 % higher. So with noise on the poses (σ = 1e-3) the dense Step 2 still starts from the
+// pieces, the rigid one not.
 TEST(ClosestFlat, AMeshOfSeveralPiecesStartsFromThePiecesFittedApart) {
+  ClosestFlatOptions rigid;
+  rigid.rigid_starts = true;
   for (unsigned seed : {1u, 4u, 7u}) {
-    const Animation a = test::four_pieces(4, 100 * seed, 0.6, 0.1);
+    Animation a = test::four_pieces(4, 100 * seed, 0.6, 0.1);
     const VertexTransformsResult t = estimate_vertex_transforms(a);
-    const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 9);
-    EXPECT_EQ(r.start, "pieces") << "seed " << seed;
-    EXPECT_LT(e_rms_from_squared_error(r.squared_error, a.num_vertices(), 4, bounding_box_diagonal(a.rest)), 1e-3)
-        << "seed " << seed;
-    ClosestFlatOptions rigid;
-    rigid.rigid_starts = true;
-    EXPECT_NE(fit_closest_flat(a, t.transforms, t.errors, 9, rigid).start, "pieces") << "seed " << seed;
+    for (const ClosestFlatOptions& o : {ClosestFlatOptions{}, rigid}) {
+      const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 9, o);
+      EXPECT_EQ(r.start, "pieces") << "seed " << seed << (o.rigid_starts ? ", rigid starts" : "");
+      EXPECT_LT(e_rms_from_squared_error(r.squared_error, a.num_vertices(), 4, bounding_box_diagonal(a.rest)), 1e-3)
+          << "seed " << seed << (o.rigid_starts ? ", rigid starts" : "");
+    }
+    std::mt19937 random(seed);
+    std::normal_distribution<> gaussian(0, 1e-3);
+    for (Eigen::Index k = 0; k < a.poses.size(); ++k) a.poses.data()[k] += gaussian(random);
+    const VertexTransformsResult noisy = estimate_vertex_transforms(a);
+    EXPECT_EQ(fit_closest_flat(a, noisy.transforms, noisy.errors, 9).start, "pieces") << "seed " << seed;
+    EXPECT_NE(fit_closest_flat(a, noisy.transforms, noisy.errors, 9, rigid).start, "pieces") << "seed " << seed;
   }
   // Nor where a vertex is in no face (it would be a piece of its own and take a handle).
   Animation stray = test::four_pieces(4, 100, 0.6, 0.1);

@@ -74,6 +74,27 @@ inline Animation side_by_side(const std::vector<SyntheticAnimation>& parts) {
   return all;
 }
 
+/// The pieces side by side along y as side_by_side places them, skinned again by all their bones together from that
+/// rest shape (as hyperskin_bench's random exact rigs of several pieces): each piece's bones turn about points up to
+/// 3k tube radii away from it, so that its motions are large translations as well as turns. Its rig is `truth`.
+inline Animation skinned_together(const std::vector<SyntheticAnimation>& parts, Rig& truth) {
+  Animation all = side_by_side(parts);
+  const int n = all.num_vertices(), P = all.num_poses();
+  int H = 0;
+  for (const SyntheticAnimation& s : parts) H += s.truth.num_handles();
+  truth.weights = Eigen::MatrixXd::Zero(n, H);
+  truth.transforms.resize(12 * P, H);
+  int at = 0, handle_at = 0;
+  for (const SyntheticAnimation& s : parts) {
+    const int m = s.animation.num_vertices(), h = s.truth.num_handles();
+    truth.weights.block(at, handle_at, m, h) = s.truth.weights;
+    truth.transforms.middleCols(handle_at, h) = s.truth.transforms;
+    at += m, handle_at += h;
+  }
+  all.poses = skin(all.rest, truth);
+  return all;
+}
+
 /// Four tubes of 3, 2, 2 and 2 bones (9 in all) side by side, 12 rings each, weights cut off below 0.05; piece k
 /// has seed first_seed + k. Rigid bones, or with `affine` > 0 affine ones (tube).
 inline Animation four_pieces(int poses, unsigned first_seed, double max_angle, double affine = 0.0) {

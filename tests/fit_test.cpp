@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <numeric>
+#include <random>
 #include <tuple>
 
 #include "exact_rigs.h"
@@ -552,6 +553,51 @@ TEST(ExactRig, RigidFitsOfFourPiecesWithTenPoses) {
   }
 }
 
+// Pieces whose bones turn far from them (tests/exact_rigs.h, skinned_together), rotations up to 1.5 rad, weights cut
+// off below 0.1: the pieces of hyperskin_bench's random exact rigs seed 7 #9 (4 pieces of 2, 2, 3 and 3 bones, 10
+// poses) and seed 10 #122 (3, 2, 3 and 3 bones, 4 poses). A rigid fit's Step 2 starts from the pieces fitted apart
+// where that flat is exact (closest_flat.cpp): without that start these rigid fits ended at E_RMS 4.13 and 0.71, with
+// -K 4 at 6.3e-7 and 6.04 (the retry from the dense fit off, as here).
+TEST(ExactRig, RigidFitsOfPiecesWhoseBonesTurnFarFromThem) {
+  struct Piece {
+    int bones, rings;
+    unsigned seed;
+  };
+  const std::vector<std::pair<std::vector<Piece>, int>> meshes = {
+      {{{2, 12, 818581815u}, {2, 19, 2033473868u}, {3, 12, 3438882766u}, {3, 11, 4075590258u}}, 10},
+      {{{3, 21, 1003387866u}, {2, 12, 706819660u}, {3, 9, 3244126942u}, {3, 27, 642340549u}}, 4}};
+  for (const auto& [pieces, poses] : meshes) {
+    std::vector<SyntheticAnimation> parts;
+    int bones = 0;
+    for (const Piece& piece : pieces) {
+      SyntheticOptions so;
+      so.handles = piece.bones;
+      so.poses = poses;
+      so.rings = piece.rings;
+      so.segments = 12;
+      so.affine = 0;
+      so.max_angle = 1.5;
+      so.weight_cutoff = 0.1;
+      so.seed = piece.seed;
+      parts.push_back(make_synthetic_animation(so));
+      bones += piece.bones;
+    }
+    Rig truth;
+    const Animation a = test::skinned_together(parts, truth);
+    for (const int influences : {0, 4}) {
+      FitOptions fo;
+      fo.handles = bones;
+      fo.refine.rigid = true;
+      fo.refine.max_influences = influences;
+      fo.refine.no_affine_retry = true;
+      const FitResult r = fit(a, fo);
+      expect_valid_weights(r.rig.weights);
+      EXPECT_LT(r.metrics.e_rms, 1e-3) << poses << " poses, K " << influences;
+      EXPECT_EQ(r.start, "pieces") << poses << " poses, K " << influences;
+    }
+  }
+}
+
 // Four pieces of 3, 2, 2 and 2 bones with only 4 poses: 12 equations per vertex for 8 free coordinates, so that W and
 // the coordinates are strongly coupled and Step 2's iterations crawl (at 300 iterations seeds 1–10 were all above
 // E_RMS 1e-3: dense fits 1.3e-3 to 0.11, rigid ones 0.018 to 1.5). Its Gauss–Newton steps (detail/flat_newton.h)
@@ -767,6 +813,21 @@ TEST(ExactRig, RigidFitsWithFewPosesRetriedFromTheDenseFit) {
   EXPECT_EQ(tried.affine_retry, "like noise");
   fo.refine.no_affine_retry = true;
   EXPECT_EQ(tried.metrics.e_rms, fit(noisy, fo).metrics.e_rms);
+  // Noise on half of the vertices only: the rig fits the other half, so its error is not spread (the best half of the
+  // vertices carry little of it) and the retry runs. Its dense fit is not exact either, so the rig stays. (Under the
+  // session-33 test, the worst tenth's share of the error, this looked like noise.)
+  so.noise = 0;
+  Animation half = make_synthetic_animation(so).animation;
+  std::mt19937 random(5);
+  std::normal_distribution<> gaussian(0, 1e-3);
+  for (int i = 0; i < half.num_vertices() / 2; ++i)
+    for (int r = 0; r < half.poses.rows(); ++r) half.poses(r, i) += gaussian(random);
+  fo.refine.no_affine_retry = false;
+  const FitResult retried = fit(half, fo);
+  EXPECT_GT(retried.metrics.e_rms, 1e-3);
+  EXPECT_EQ(retried.affine_retry, "not exact");
+  fo.refine.no_affine_retry = true;
+  EXPECT_EQ(retried.metrics.e_rms, fit(half, fo).metrics.e_rms);
   // With enough poses (4H < 3P) it does not apply.
   so.poses = 10;
   fo.refine.no_affine_retry = false;
@@ -981,11 +1042,12 @@ TEST(ExactRig, DenseWeightsOnAShortTube) {
 // The refinement's Gauss–Newton steps (RefineOptions::newton_steps) on exact rigs of 4 separate pieces (9 bones) with
 // 4 poses, bent up to 1.5 rad: without them the passes crawl (seeds 1–12, GCC: 10 of 24 rigid fits, with and without
 // K = 4, ended at E_RMS 0.044–0.50), with them all 24 end below 2e-6. Seed 3 also made Clp's warm-started dual simplex
-// abort the process in Step 3 (ClpRowLp now starts from the slack basis).
+// abort the process in Step 3 (ClpRowLp now starts from the slack basis). The pieces are joined by a face each
+// (test::joined): Step 2's start from the pieces fitted apart makes them exact from the start.
 TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
   int crawled = 0;
   for (unsigned seed : {1u, 3u, 7u, 9u}) {
-    const Animation a = four_pieces(4, 100 * seed + 7, 1.5);
+    const Animation a = test::joined(four_pieces(4, 100 * seed + 7, 1.5), 4);
     FitOptions fo;
     fo.handles = 9;
     fo.refine.rigid = true;

@@ -77,14 +77,13 @@ struct ClosestFlatOptions {
   /// the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
   bool coarse_only = false;
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
-  /// choice (fit_closest_flat): without rigid_starts, on a mesh of several pieces whose every vertex is in a face, a
-  /// start from the pieces' flats fitted apart; a start from a short rigid refinement of the rigid clusters, and the
-  /// iterations from the runner-up
-  /// start as well; and without rigid_starts, where the iterations and their Gauss–Newton steps end above
-  /// E_RMS 1e-3 but below 0.5, more iterations under a longer window (until the energy falls by less than 1 % over 100
-  /// of them, at most 10 × max_iterations), where few-pose exact rigs cross plateaus, then the steps again. This
-  /// turns them off. (fit() turns it on for a second fit where the start from the short rigid refinement won and the
-  /// rig is not exact, and keeps the better rig.)
+  /// choice (fit_closest_flat): on a mesh of several pieces whose every vertex is in a face, a start from the pieces'
+  /// flats fitted apart (with rigid_starts only where it is exact); a start from a short rigid refinement of the
+  /// rigid clusters, and the iterations from the runner-up start as well; and without rigid_starts, where the
+  /// iterations and their Gauss–Newton steps end above E_RMS 1e-3 but below 0.5, more iterations under a longer
+  /// window (until the energy falls by less than 1 % over 100 of them, at most 10 × max_iterations), where few-pose
+  /// exact rigs cross plateaus, then the steps again. This turns them off. (fit() turns it on for a second fit where
+  /// the start from the short rigid refinement won and the rig is not exact, and keeps the better rig.)
   bool no_extra_starts = false;
 };
 

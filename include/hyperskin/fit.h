@@ -131,9 +131,10 @@ struct FitResult {
   /// retry. Else 0.
   int exact_handles = 0;
   /// Where Step 2's start from a rigid refinement (an extra start of small problems, ClosestFlatOptions::
-  /// no_extra_starts) won and the rig was not exact, the fit ran again without the extra starts and kept the rig with
-  /// the lower E_RMS: "kept" where that was the second fit's (all other fields are then the second fit's), "dropped"
-  /// where it was the first's; else empty. The seconds then include both fits.
+  /// no_extra_starts), or in a rigid fit its start from the pieces, won and the rig was not exact, the fit ran again
+  /// without the extra starts and kept the rig with the lower E_RMS: "kept" where that was the second fit's (all other
+  /// fields are then the second fit's), "dropped" where it was the first's; else empty. The seconds then include both
+  /// fits.
   std::string refit_without_extra_starts;
   /// Where an affine fit of a small problem was not exact and was refined once more from a rigid rig
   /// (RefineOptions::no_rigid_retry): "kept" where that gave the rig, "dropped" where not; else empty. The refinement's

@@ -44,6 +44,17 @@ std::vector<int> connected_components(const Graph& g, int n, int& count) {
   return component;
 }
 
+int mesh_pieces(int n, const Eigen::MatrixXi& faces, std::vector<int>& component) {
+  component.clear();
+  if (faces.rows() == 0) return 0;
+  const Graph graph = mesh_graph(n, faces);
+  for (int i = 0; i < n; ++i)
+    if (graph.degree(i) == 0) return 0;
+  int count = 0;
+  component = connected_components(graph, n, count);
+  return count;
+}
+
 std::vector<std::vector<int>> colour_classes(const Graph& g, int n) {
   std::vector<int> colour(n, -1);
   std::vector<std::vector<int>> classes;

@@ -2,7 +2,8 @@
 /// @file mesh_graph.h
 /// The mesh's vertex graph, for the refinement's smoothness term: adjacency from the faces, and a greedy colouring so
 /// that the vertices of one colour can be updated in parallel, each seeing its neighbours' latest weights. And its
-/// connected components, the mesh's pieces, for Step 2's start from them (closest_flat.cpp).
+/// connected components, the mesh's pieces, for Step 2's start from them (closest_flat.cpp) and the retry of rigid
+/// fits from the dense affine fit (fit.cpp).
 
 #include <Eigen/Core>
 #include <vector>
@@ -21,6 +22,11 @@ Graph mesh_graph(int n, const Eigen::MatrixXi& faces);
 /// The connected components: component[i] in [0, count) for each of the n vertices, numbered in the order of their
 /// lowest vertex (a vertex in no face is a component of its own).
 std::vector<int> connected_components(const Graph& g, int n, int& count);
+
+/// The mesh's pieces where each can take handles of its own (Step 2's start from them): the connected components'
+/// count, with `component` as connected_components, where there are faces and every vertex is in one; else 0 (a stray
+/// vertex would be a piece of its own, and take a handle).
+int mesh_pieces(int n, const Eigen::MatrixXi& faces, std::vector<int>& component);
 
 /// Greedy colouring: no two neighbours share a colour. Returns the vertices of each colour, in increasing order.
 std::vector<std::vector<int>> colour_classes(const Graph& g, int n);
