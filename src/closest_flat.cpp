@@ -61,12 +61,12 @@ constexpr int kNewtonUnknowns = 1536;
 constexpr int kNewtonSteps = 100;
 constexpr double kNewtonGain = 0.01;
 
-/// Small problems (detail::small_problem) where no start is exact get more chances, as few-pose exact rigs of
-/// several pieces needed (`hyperskin_bench --exact-rigs`): in an affine fit on a mesh of several pieces, the start
-/// from the pieces fitted apart (pieces_flat); a start from kRefinedPasses passes of the rigid refinement from the
-/// rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks); and the main iteration from the
-/// runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations had picked
-/// a start that ended far above another).
+/// Small problems (detail::small_problem) where no start is exact get more chances, as few-pose exact rigs of several
+/// pieces needed (`hyperskin_bench --exact-rigs`): on a mesh of several pieces, the start from the pieces fitted apart
+/// (pieces_flat; in a rigid fit only where it is exact); a start from kRefinedPasses passes of the rigid refinement
+/// from the rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks); and the main iteration
+/// from the runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations had
+/// picked a start that ended far above another).
 constexpr int kRefinedPasses = 30;
 /// That start's most Gauss–Newton steps (RefineOptions::newton_steps; Step 2's own steps go on from it).
 constexpr int kRefinedNewtonSteps = 30;
@@ -487,7 +487,7 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
       // (tests/exact_rigs.h, seeds 1–8): 11 of 64 dense fits above 1e-3 before, none now. With rigid_starts it is
       // kept only where it is exact (below kExactStart): as one more candidate it won on noisy pieces and the rigid
       // fits ended up to 6 % higher (12 of 32 higher, 6 lower), while without it 9 rigid fits of 3 and 4 pieces with
-      // 4 to 10 poses stalled at E_RMS 0.42 to 8.2 (random exact rigs, seeds 7–12), all exact with it. On 24 noisy
+      // 4 to 10 poses stalled at E_RMS 0.42 to 8.3 (random exact rigs, seeds 7–12), all exact with it. On 24 noisy
       // rigid fits of pieces it is never exact: it costs the pieces' fits (27.4 → 27.9 s).
       if (small && !stop && !(e_rms(best.state.error) < kExactStart) &&
           vertex_transforms.cols() == n) {

@@ -247,8 +247,8 @@ std::optional<FitResult> exact_fit(const Animation& unit, const FitOptions& opti
   return fitted;
 }
 
-/// The share of the squared error Σ_i vertex_rms_i² that the best half of the vertices carry (the ⌊N/2⌋ smallest; 0
-/// where an error is not finite, 1 where all are 0).
+/// The share of the squared error Σ_i vertex_rms_i² that the best half of the vertices carry (the ⌊N/2⌋ smallest: 0
+/// for a single vertex; 0 where an error is not finite, 1 where all are 0).
 /// Noise on an animation that a rig otherwise fits spreads its error over every vertex, and so does a rigid rig of an
 /// animation that is not rigid: 0.17 to 0.39 on 95 of 96 rigid fits (`--rigid` and `-K 4`) of few-pose exact rigs
 /// with noise of 1e-5 and 1e-4 of the diagonal on the poses (the 96th stalled at 2.3 times the noise's E_RMS: 0.06),
@@ -284,18 +284,18 @@ double best_half_share(const Eigen::VectorXd& vertex_rms) {
 /// where the rigid rig's error does not look like noise's. Noise spreads its error over the vertices, and so does a
 /// rigid fit of an animation that is not rigid (best_half_share at least 0.17 on 125 such fits; the 126th, a noisy fit
 /// stalled at 2.3 times the noise's E_RMS, had 0.06 and is retried, as under the earlier test); noise limits the rig
-/// and its flat alike (on 48 noisy few-pose fits the rig ended at 0.80 to 1.45 times its flat, while a rigid fit of an
-/// affine animation can end at any multiple of its flat, 1.0 to 8.5e5 on 30 of them). The retry runs where the best
-/// half of the vertices carry less than kAffineRetryShare of the squared error, or the rig is below kAffineRetryRatio
-/// times its flat (the rigid starts' flat poor, and the basin found from it perhaps too): the four above had shares of
-/// 0.0045 to 0.078 and ratios of 0.019 to 6. Until session 34 the test was the worst tenth's share (at least 0.45 ran
-/// it), which let 10 of the 16 stalled fits of best_half_share's comment through as noise (the best half 3); of the 7
-/// that the best half catches (worst tenths of 0.31 to 0.44, best halves of 0.10 to 0.15), five are of pieces, now
-/// exact from Step 2's start from the pieces anyway, and two the `-K 4` fits of tubes with a bone that turns in 2 of 4
-/// poses (tests/exact_rigs.h, tube_with_a_bone_moving_twice): the 7 bones, 32 rings, seed 1 is now mended (1.98 →
-/// 2.8e-6), the other's dense fit is not exact. That tube's `--rigid` fit (1.12, best half 0.25, 22 times its flat)
-/// still passes as noise, where the retry would end at 5.9e-5. Without a test the 24 noisy `--rigid` fits of seed 1
-/// took 9.0 → 21.9 s for the same rigs.
+/// and its flat alike (on those 96 noisy few-pose fits the rig ended at 0.54 to 1.45 times its flat, while a rigid fit
+/// of an affine animation can end at any multiple of its flat, 1.0 to 8.5e5 on 30 of them). The retry runs where the
+/// best half of the vertices carry less than kAffineRetryShare of the squared error, or the rig is below
+/// kAffineRetryRatio times its flat (the rigid starts' flat poor, and the basin found from it perhaps too): the four
+/// above had shares of 0.0045 to 0.078 and ratios of 0.019 to 6. Until session 34 the test was the worst tenth's share
+/// (at least 0.45 ran it), which let 10 of the 16 stalled fits of best_half_share's comment through as noise (the best
+/// half 3); of the 7 that the best half catches (worst tenths of 0.31 to 0.44, best halves of 0.10 to 0.15), five are
+/// of pieces, now exact from Step 2's start from the pieces anyway, and two the `-K 4` fits of tubes with a bone that
+/// turns in 2 of 4 poses (tests/exact_rigs.h, tube_with_a_bone_moving_twice): the 7 bones, 32 rings, seed 1 is now
+/// mended (1.98 → 2.8e-6), the other's dense fit is not exact. That tube's `--rigid` fit (1.12, best half 0.25, 22
+/// times its flat) still passes as noise, where the retry would end at 5.9e-5. Without a test the 24 noisy `--rigid`
+/// fits of seed 1 took 9.0 → 21.9 s for the same rigs.
 /// Returns that rig and its E_RMS, or nothing; `outcome` says how far it went ("like noise" where the test stopped it;
 /// "not exact", also where the dense fit or the refinement from it failed; "refined"; "stopped" where the fit was
 /// asked to stop).
@@ -676,7 +676,8 @@ FitResult fit_animation(const Animation& animation, const FitOptions& given, con
   // and two `--rigid -K 4` fits that had been exact missed; with it none.) So too where a rigid fit's start from the
   // pieces won (exact, so an exact rig's flat) and the rig is not: the animation is exactly LBS with bones that are
   // not rigid, and the rigid refinement from the other starts can end lower (30 affine exact rigs of 3 and 4 pieces
-  // fitted with `--rigid` and `-K 4`: 4 of 60 fits 0.9 to 8.3 % higher without this refit, 2 lower).
+  // fitted with `--rigid` and `-K 4`: without this refit 4 of the 60 fits ended 0.9 to 8.3 % higher than before the
+  // start, with it none, 2 lower).
   const bool extra_start_won =
       result.start == "refined_clusters" || (result.start == "pieces" && options.refine.rigid);
   if (!stop && !result.stopped_early && extra_start_won && result.metrics.e_rms > kExactERms &&

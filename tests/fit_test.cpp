@@ -1039,22 +1039,26 @@ TEST(ExactRig, DenseWeightsOnAShortTube) {
   }
 }
 
-// The refinement's Gauss–Newton steps (RefineOptions::newton_steps) on exact rigs of 4 separate pieces (9 bones) with
-// 4 poses, bent up to 1.5 rad: without them the passes crawl (seeds 1–12, GCC: 10 of 24 rigid fits, with and without
-// K = 4, ended at E_RMS 0.044–0.50), with them all 24 end below 2e-6. Seed 3 also made Clp's warm-started dual simplex
-// abort the process in Step 3 (ClpRowLp now starts from the slack basis). The pieces are joined by a face each
-// (test::joined): Step 2's start from the pieces fitted apart makes them exact from the start.
+// The refinement's Gauss–Newton steps (RefineOptions::newton_steps) on exact rigs of 4 pieces (9 bones) with 4 poses,
+// bent up to 1.5 rad: without them the passes crawl (seeds 1–12 of separate pieces, GCC, twenty-fifth session: 10 of
+// 24 rigid fits, with and without K = 4, ended at E_RMS 0.044–0.50), with them all 24 end below 2e-6. Here the pieces
+// are joined by a face each (test::joined), since Step 2's start from the pieces fitted apart now makes separate ones
+// exact before any step. Seed 3 of the separate pieces also made Clp's warm-started dual simplex abort the process in
+// Step 3 (ClpRowLp now starts from the slack basis): it is fitted as well.
 TEST(ExactRig, FourPiecesWithFourPosesAndTheRefinementsGaussNewtonSteps) {
   int crawled = 0;
   for (unsigned seed : {1u, 3u, 7u, 9u}) {
-    const Animation a = test::joined(four_pieces(4, 100 * seed + 7, 1.5), 4);
+    const Animation separate = four_pieces(4, 100 * seed + 7, 1.5), a = test::joined(separate, 4);
     FitOptions fo;
     fo.handles = 9;
     fo.refine.rigid = true;
     const FitResult with = fit(a, fo);
     EXPECT_LT(with.metrics.e_rms, 1e-4) << "seed " << seed;
     expect_valid_weights(with.rig.weights);
-    if (seed == 3) continue;
+    if (seed == 3) {
+      EXPECT_LT(fit(separate, fo).metrics.e_rms, 1e-4) << "seed 3, separate pieces";
+      continue;
+    }
     fo.refine.newton_steps = 0;
     fo.refine.no_affine_retry = true;  // (the dense fit is exact on these, and the rigid passes from its rig too)
     const FitResult without = fit(a, fo);

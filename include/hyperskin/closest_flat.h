@@ -77,13 +77,15 @@ struct ClosestFlatOptions {
   /// the best start's flat, on every vertex (closest_flat.cpp, kStartsOnlyERms).
   bool coarse_only = false;
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
-  /// choice (fit_closest_flat): on a mesh of several pieces whose every vertex is in a face, a start from the pieces'
-  /// flats fitted apart (with rigid_starts only where it is exact); a start from a short rigid refinement of the
+  /// choice (fit_closest_flat): on a mesh of several pieces whose every vertex is in a face, where Step 1's transforms
+  /// of all vertices are given, a start from the pieces' flats fitted apart (with rigid_starts only where it is
+  /// exact); a start from a short rigid refinement of the
   /// rigid clusters, and the iterations from the runner-up start as well; and without rigid_starts, where the
   /// iterations and their Gauss–Newton steps end above E_RMS 1e-3 but below 0.5, more iterations under a longer
   /// window (until the energy falls by less than 1 % over 100 of them, at most 10 × max_iterations), where few-pose
   /// exact rigs cross plateaus, then the steps again. This turns them off. (fit() turns it on for a second fit where
-  /// the start from the short rigid refinement won and the rig is not exact, and keeps the better rig.)
+  /// the start from the short rigid refinement, or in a rigid fit the pieces' start, won and the rig is not exact,
+  /// and keeps the better rig.)
   bool no_extra_starts = false;
 };
 
@@ -184,9 +186,10 @@ inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >
 /// (N·min(H − 1, R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the
 /// iterations leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 %
 /// of the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and
-/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries, without rigid_starts,
-/// where neither the PCA starts nor the rigid clusters' are exact, on a mesh of 2 to H pieces (connected components
-/// of its faces; every vertex in a face), the flat through the pieces' flats, each fitted apart with the handles
+/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries, where neither the PCA
+/// starts nor the rigid clusters' are exact, on a mesh of 2 to H pieces (connected components of its faces; every
+/// vertex in a face) and where Step 1's transforms of all vertices are given, the flat through the pieces' flats (with
+/// rigid_starts only where that flat is exact), each fitted apart with the handles
 /// shared out greedily (each to the piece whose flat leaves the largest error; their fits' events go to `progress`
 /// with the piece named and no E_RMS); a start from 30 passes of the rigid refinement from the rigid clusters; and
 /// where the iterations from the best start end above

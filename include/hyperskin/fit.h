@@ -150,7 +150,7 @@ struct FitResult {
   /// Where a rigid fit (with or without max_influences) of a small problem with 4H ≥ 3P was not exact and was to be
   /// retried from the dense affine fit (RefineOptions::no_affine_retry): "kept" where that gave the rig; "dropped"
   /// where the refinement from the dense rig was not better; "like noise" where the rig's error looked like noise's
-  /// (the worst tenth of the vertices carried less than 45 % of it, and it was not below half its flat's E_RMS):
+  /// (the best half of the vertices carried at least 15 % of it, and it was not below half its flat's E_RMS):
   /// nothing was tried; "not exact" where the dense fit was not exact (or failed); "stopped" where the fit was
   /// asked to stop; else empty. The refinement's fields above describe the first refinement; seconds_refine includes
   /// the retry (the dense fit too).

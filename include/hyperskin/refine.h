@@ -84,14 +84,15 @@ struct RefineOptions {
   /// is not, and an exact rig of H can come back from it. This turns that off. Not with smoothness or solve_rest.
   bool no_extra_handle_retry = false;
   /// fit() only: a rigid fit (with or without max_influences) of a small problem with few poses (4H ≥ 3P) whose rig is
-  /// not exact, and whose error does not look like noise's (the worst tenth of the vertices carry at least 45 % of it,
+  /// not exact, and whose error does not look like noise's (the best half of the vertices carry less than 15 % of it,
   /// or it is below half its flat's E_RMS), is retried from the dense affine fit (fit.cpp: refine_from_affine): the fit
   /// of H handles without rigid and max_influences, with all of Step 2's starts (no rigid_starts, coarse_only or
   /// no_extra_starts; its retry from a rigid rig above, not the searches over handle counts; the other options as
   /// given), and where that is exact (E_RMS below 1e-3), the refinement with the fit's options from its rig; the better
-  /// rig is kept. A rigid fit's Step 2 lacks the dense fit's start from the mesh's pieces and its longer iterations,
-  /// and where the poses are too few to show the bone count its refinement can stall where the dense fit's rig leads to
-  /// an exact rigid one. This turns that off. Not with smoothness or solve_rest, nor with 3P + 1 handles.
+  /// rig is kept. A rigid fit's Step 2 lacks the dense fit's longer iterations (and has its start from the mesh's
+  /// pieces only where that is exact), and where the poses are too few to show the bone count its refinement can stall
+  /// where the dense fit's rig leads to an exact rigid one. This turns that off. Not with smoothness or solve_rest, nor
+  /// with 3P + 1 handles.
   bool no_affine_retry = false;
 };
 

@@ -2,8 +2,8 @@
 /// @file mesh_graph.h
 /// The mesh's vertex graph, for the refinement's smoothness term: adjacency from the faces, and a greedy colouring so
 /// that the vertices of one colour can be updated in parallel, each seeing its neighbours' latest weights. And its
-/// connected components, the mesh's pieces, for Step 2's start from them (closest_flat.cpp) and the retry of rigid
-/// fits from the dense affine fit (fit.cpp).
+/// connected components, the mesh's pieces, for Step 2's start from them (closest_flat.cpp) and the fit's warning
+/// about them (animation_checks.cpp).
 
 #include <Eigen/Core>
 #include <vector>
