@@ -250,11 +250,11 @@ std::optional<FitResult> exact_fit(const Animation& unit, const FitOptions& opti
 /// The share of the squared error Σ_i vertex_rms_i² that the best half of the vertices carry (the ⌊N/2⌋ smallest: 0
 /// for a single vertex; 0 where an error is not finite, 1 where all are 0).
 /// Noise on an animation that a rig otherwise fits spreads its error over every vertex, and so does a rigid rig of an
-/// animation that is not rigid: 0.17 to 0.39 on 95 of 96 rigid fits (`--rigid` and `-K 4`) of few-pose exact rigs
-/// with noise of 1e-5 and 1e-4 of the diagonal on the poses (the 96th stalled at 2.3 times the noise's E_RMS: 0.06),
-/// 0.23 to 0.36 on 30 rigid fits of affine ones (an i.i.d. Gaussian error of 12 coordinates per vertex gives about a
-/// third). A rig that stalled in a wrong basin errs where it is wrong:
-/// 0.0045 to 0.15 in 13 of the 16 stalled rigid fits measured (refine_from_affine; 0.19 to 0.25 in the other three).
+/// animation that is not rigid: 0.17 to 0.39 on 95 of 96 rigid fits (`--rigid` and `-K 4`) of few-pose exact rigs with
+/// noise of 1e-5 and 1e-4 of the diagonal on the poses (the 96th stalled at 2.3 times the noise's E_RMS: 0.06), 0.23 to
+/// 0.36 on 30 rigid fits of affine ones (an i.i.d. Gaussian error of 12 coordinates per vertex gives about a third). A
+/// rig that stalled in a wrong basin errs where it is wrong: 0.0045 to 0.15 in 13 of the 16 stalled rigid fits measured
+/// (refine_from_affine; 0.19 to 0.25 in the other three).
 double best_half_share(const Eigen::VectorXd& vertex_rms) {
   if (!vertex_rms.allFinite()) return 0.0;  // (a rig that is not finite somewhere: not noise)
   std::vector<double> squared(vertex_rms.size());
