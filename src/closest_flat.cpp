@@ -64,9 +64,9 @@ constexpr double kNewtonGain = 0.01;
 /// Small problems (detail::small_problem) where no start is exact get more chances, as few-pose exact rigs of several
 /// pieces needed (`hyperskin_bench --exact-rigs`): on a mesh of several pieces, the start from the pieces fitted apart
 /// (pieces_flat; in a rigid fit only where it is exact); a start from kRefinedPasses passes of the rigid refinement
-/// from the rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks); and the main iteration
-/// from the runner-up start as well as from the best one, keeping the lower final energy (the few trial iterations had
-/// picked a start that ended far above another).
+/// from the rigid clusters (refine_rig: blended weights, which the clusters' k-means lacks); a race of the starts past
+/// their trial iterations (pca_start); and the main iteration from the runner-up start as well as from the best one,
+/// keeping the lower final energy (the few trial iterations had picked a start that ended far above another).
 constexpr int kRefinedPasses = 30;
 /// That start's most Gauss–Newton steps (RefineOptions::newton_steps; Step 2's own steps go on from it).
 constexpr int kRefinedNewtonSteps = 30;
@@ -433,11 +433,13 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     const int trials = automatic ? options.start_trial_iterations : 0;
     Start best;
     Eigen::MatrixXd fewer_bones_fit;  // the bones' own flat, where the start of fewer bones was tried
+    std::vector<Start> pool;          // on small problems, every start after its trial iterations (the race below)
     // A start is kept if it is the best after the trial iterations.
     auto try_start = [&](State s, double fraction, const char* kind, const std::string& name) {
       Iteration iterate(solver, options);
       for (int it = 0; it < trials; ++it) s = iterate(s);
       report(name, -1, s.error);
+      if (small && trials > 0) pool.push_back(Start{s, fraction, 0, kind, {}});
       if (best.state.flat.size() == 0 || s.error < best.state.error) {
         if (small && best.state.flat.size() > 0) second = std::move(best);
         best = {std::move(s), fraction, 0, kind, {}};
@@ -585,6 +587,33 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
         pca_starts();
     }
     if (best.state.flat.size() == 0) pca_starts();
+    // The race: on small problems where no start is exact and the iterations will run, the better half of the starts
+    // (rounded up) goes on for as many iterations again as it has had, until the better half is two starts, which
+    // become the best start and the runner-up. The few trial iterations can rank a start that converges to an exact rig
+    // below two that stall (random exact rigs, seed 14 #18: 8 affine bones on a tube, 10 poses; after 4 iterations the
+    // PCA start of the best quarter of the vertices was third, at E_RMS 1.68 against 1.54, and after 8 first; the fit
+    // ended at 0.0033, with 8 trial iterations at 2.7e-6).
+    const bool iterations_run = !(options.coarse_only && options.rigid_starts && !rigid_starts_need_pca(handles, P) &&
+                                  !fewer_dimensions && !(e_rms(best.state.error) <= kStartsOnlyERms));
+    if (small && iterations_run && pool.size() > 2 && !(e_rms(best.state.error) < kExactStart)) {
+      auto by_error = [](const Start& a, const Start& b) { return a.state.error < b.state.error; };
+      for (int had = trials; pool.size() > 2 && !stop; had *= 2) {
+        std::stable_sort(pool.begin(), pool.end(), by_error);
+        pool.resize((pool.size() + 1) / 2);
+        if (pool.size() == 2) break;
+        for (Start& candidate : pool) {
+          Iteration iterate(solver, options);
+          for (int it = 0; it < had && !stop && !(e_rms(candidate.state.error) < kExactStart); ++it)
+            candidate.state = iterate(candidate.state);
+        }
+        report("race of the starts: " + std::to_string(pool.size()) + " went on for " + std::to_string(had) +
+                   " iterations",
+               -1, std::min_element(pool.begin(), pool.end(), by_error)->state.error);
+      }
+      std::stable_sort(pool.begin(), pool.end(), by_error);
+      best = std::move(pool[0]);
+      second = std::move(pool[1]);
+    }
     best.bones_flat = std::move(fewer_bones_fit);
     return best;
   };

@@ -11,6 +11,9 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "detail/flat_newton.h"       // the Gauss–Newton steps' budget (src/detail)
 #include "detail/flat_solver.h"       // the half-steps, on reduced rows too (src/detail)
@@ -588,6 +591,63 @@ TEST(ClosestFlat, AMeshOfSeveralPiecesStartsFromThePiecesFittedApart) {
   stray.poses.col(n) = stray.poses.col(0);
   const VertexTransformsResult t = estimate_vertex_transforms(stray);
   EXPECT_NE(fit_closest_flat(stray, t.transforms, t.errors, 9).start, "pieces");
+}
+
+// On small problems where no start is exact, the better half of the starts goes on past the few trial iterations
+// until two are left (the race). An exact rig of 8 affine bones on a tube with 10 poses (hyperskin_bench
+// --exact-rigs, seed 14 #18): after the trial iterations the PCA start of the best quarter of the vertices, whose
+// iterations reach the exact flat, was only third (GCC with -march=native: E_RMS 1.68 against 1.54 and 1.55, the
+// starts from the rigid clusters and their refinement, which stall at 0.86 and 0.99). Without the race the fit ended
+// at 0.0033; with it 2e-6.
+TEST(ClosestFlat, SmallProblemsRaceTheStartsPastTheTrialIterations) {
+  SyntheticOptions so;
+  so.handles = 8;
+  so.poses = 10;
+  so.rings = 50;
+  so.segments = 11;
+  so.affine = 0.1;
+  so.max_angle = 0.3;
+  so.seed = 644718986u;
+  Animation a = make_synthetic_animation(so).animation;
+  // In fit()'s units: centred on the rest pose's bounding box, scaled by its diagonal.
+  const Eigen::RowVector3d centre = 0.5 * (a.rest.colwise().minCoeff() + a.rest.colwise().maxCoeff());
+  const double scale = 1.0 / bounding_box_diagonal(a.rest);
+  a.rest = (a.rest.rowwise() - centre) * scale;
+  for (int p = 0; p < so.poses; ++p)
+    a.poses.middleRows(3 * p, 3) = (a.poses.middleRows(3 * p, 3).colwise() - centre.transpose()) * scale;
+  const VertexTransformsResult t = estimate_vertex_transforms(a);
+  std::vector<std::pair<std::string, double>> trials;  // each start's message and E_RMS after its trial iterations
+  int races = 0;
+  const ClosestFlatResult r = fit_closest_flat(a, t.transforms, t.errors, 8, {}, [&](const Progress& p) {
+    if (p.message.rfind("start from", 0) == 0) trials.emplace_back(p.message, p.error);
+    races += p.message.rfind("race of the starts", 0) == 0;
+    return true;
+  });
+  const double diagonal = bounding_box_diagonal(a.rest);
+  EXPECT_LT(e_rms_from_squared_error(r.squared_error, a.num_vertices(), so.poses, diagonal), 1e-3);
+  ASSERT_GE(trials.size(), 5u);
+  EXPECT_EQ(races, 1);
+  // With an exact start there is no race: the 4-bone tube.
+  const SyntheticAnimation exact = noisy_tube(0.0);
+  const VertexTransformsResult e = estimate_vertex_transforms(exact.animation);
+  races = 0;
+  fit_closest_flat(exact.animation, e.transforms, e.errors, 4, {}, [&](const Progress& p) {
+    races += p.message.rfind("race of the starts", 0) == 0;
+    return true;
+  });
+  EXPECT_EQ(races, 0);
+  // Where the winner came: the race made the difference where it was third or lower after the trial iterations.
+  const std::string won = r.start == "pca" ? "start from the best " +
+                                                 std::to_string(std::lround(100 * r.start_fraction)) + "% of vertices"
+                           : r.start == "rigid_clusters"   ? "start from rigid clusters of the trajectories"
+                           : r.start == "refined_clusters" ? "start from a rigid refinement of the clusters"
+                                                           : r.start;
+  const auto winner = std::find_if(trials.begin(), trials.end(), [&](const auto& m) { return m.first == won; });
+  ASSERT_NE(winner, trials.end()) << "won: " << r.start;
+  const auto ahead =
+      std::count_if(trials.begin(), trials.end(), [&](const auto& m) { return m.second < winner->second; });
+  // (GCC with -march=native: 2 ahead. Rounding moves the trial errors; elsewhere the race may not be what mends it.)
+  if (ahead < 2) GTEST_SKIP() << "the winner was among the first two after the trial iterations in this build";
 }
 
 TEST(ClosestFlat, RejectsBadArguments) {

@@ -79,8 +79,9 @@ struct ClosestFlatOptions {
   /// Small problems (N·3P·H ≤ 2e6, no coarse level) where no start is exact get more chances in the automatic
   /// choice (fit_closest_flat): on a mesh of several pieces whose every vertex is in a face, where Step 1's transforms
   /// of all vertices are given, a start from the pieces' flats fitted apart (with rigid_starts only where it is
-  /// exact); a start from a short rigid refinement of the
-  /// rigid clusters, and the iterations from the runner-up start as well; and without rigid_starts, where the
+  /// exact); a start from a short rigid refinement of the rigid clusters; a race of the starts past their trial
+  /// iterations (the better half goes on for as many iterations again as it has had, until the better half is two),
+  /// and the iterations from the runner-up start as well; and without rigid_starts, where the
   /// iterations and their Gauss–Newton steps end above E_RMS 1e-3 but below 0.5, more iterations under a longer
   /// window (until the energy falls by less than 1 % over 100 of them, at most 10 × max_iterations), where few-pose
   /// exact rigs cross plateaus, then the steps again. This turns them off. (fit() turns it on for a second fit where
@@ -123,8 +124,9 @@ inline constexpr std::array kClosestFlatOptions = {
             "0.05, keep that start's flat (no iterations); always with --rigid"),
     declare("no_extra_starts", &ClosestFlatOptions::no_extra_starts, OptionGroup::solver, any_value(),
             "Step 2: on small problems (N x 3P x H <= 2e6) where no start is exact, no start from the mesh's pieces "
-            "fitted apart or from a short rigid refinement of the rigid clusters, no iterations from the runner-up "
-            "start, and no longer iterations where a flat ends near but not at an exact fit (faster, less robust)"),
+            "fitted apart or from a short rigid refinement of the rigid clusters, no race of the starts past their "
+            "trial iterations, no iterations from the runner-up start, and no longer iterations where a flat ends "
+            "near but not at an exact fit (faster, less robust)"),
 };
 constexpr const auto& declarations(std::type_identity<ClosestFlatOptions>) { return kClosestFlatOptions; }
 static_assert(field_count<ClosestFlatOptions>() == kClosestFlatOptions.size(),
@@ -184,17 +186,18 @@ inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >
 
 /// Step 2: PCA start from the best-fitted vertices' transforms, then the alternating iteration. On small problems
 /// (N·min(H − 1, R − H + 1)·(4H·R)² ≤ 2e9 and 4H·R ≤ 1536, R the rows iterated on: few poses and handles) that the
-/// iterations leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 %
-/// of the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and
-/// no coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries, where neither the PCA
-/// starts nor the rigid clusters' are exact, on a mesh of 2 to H pieces (connected components of its faces; every
-/// vertex in a face) and where Step 1's transforms of all vertices are given, the flat through the pieces' flats (with
-/// rigid_starts only where that flat is exact), each fitted apart with the handles
-/// shared out greedily (each to the piece whose flat leaves the largest error; their fits' events go to `progress`
-/// with the piece named and no E_RMS); a start from 30 passes of the rigid refinement from the rigid clusters; and
-/// where the iterations from the best start end above
-/// E_RMS 1e-3, they run from the runner-up start too and the lower energy is kept. With coarse_only and rigid_starts
-/// (a rigid refinement's Step 2) far from any exact rig, none of these: the best start's flat (see coarse_only).
+/// iterations leave above E_RMS 1e-3, Gauss–Newton steps follow (detail/flat_newton.h), as long as each removes 1 % of
+/// the energy: with few spare equations per vertex the iterations crawl there. On problems with N·3P·H ≤ 2e6 and no
+/// coarse level, where no start is exact (E_RMS < 1e-3): the automatic choice also tries, where neither the PCA starts
+/// nor the rigid clusters' are exact, on a mesh of 2 to H pieces (connected components of its faces; every vertex in a
+/// face) and where Step 1's transforms of all vertices are given, the flat through the pieces' flats (with rigid_starts
+/// only where that flat is exact), each fitted apart with the handles shared out greedily (each to the piece whose flat
+/// leaves the largest error; their fits' events go to `progress` with the piece named and no E_RMS); a start from 30
+/// passes of the rigid refinement from the rigid clusters; where there are more than 4 starts, a race: the better half
+/// of them (rounded up) goes on for as many iterations again as it has had, until the better half is two, the best
+/// start and the runner-up; and where the iterations from the best start end above E_RMS 1e-3, they run from the
+/// runner-up start too and the lower energy is kept. With coarse_only and rigid_starts (a rigid refinement's Step 2)
+/// far from any exact rig, none of these: the best start's flat (see coarse_only).
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
