@@ -593,8 +593,9 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     // below two that stall (random exact rigs, seed 14 #18: 8 affine bones on a tube, 10 poses; after 4 iterations the
     // PCA start of the best quarter of the vertices was third, at E_RMS 1.68 against 1.54, and after 8 first; the fit
     // ended at 0.0033, with 8 trial iterations at 2.7e-6).
-    const bool iterations_run = !(options.coarse_only && options.rigid_starts && !rigid_starts_need_pca(handles, P) &&
-                                  !fewer_dimensions && !(e_rms(best.state.error) <= kStartsOnlyERms));
+    const bool starts_only_here = options.coarse_only && options.rigid_starts && !rigid_starts_need_pca(handles, P) &&
+                                  !fewer_dimensions && !(e_rms(best.state.error) <= kStartsOnlyERms);
+    const bool iterations_run = options.max_iterations > 0 && !starts_only_here;  // (as starts_only below tells)
     if (small && iterations_run && pool.size() > 2 && !(e_rms(best.state.error) < kExactStart)) {
       auto by_error = [](const Start& a, const Start& b) { return a.state.error < b.state.error; };
       for (int had = trials; pool.size() > 2 && !stop; had *= 2) {
