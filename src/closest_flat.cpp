@@ -596,7 +596,11 @@ ClosestFlatResult closest_flat(const Animation& animation, const Eigen::MatrixXd
     const bool starts_only_here = options.coarse_only && options.rigid_starts && !rigid_starts_need_pca(handles, P) &&
                                   !fewer_dimensions && !(e_rms(best.state.error) <= kStartsOnlyERms);
     const bool iterations_run = options.max_iterations > 0 && !starts_only_here;  // (as starts_only below tells)
-    if (small && iterations_run && pool.size() > 2 && !(e_rms(best.state.error) < kExactStart)) {
+    // Not on reduced rows (4H < 3P), where an exact rig's blend start is exact and the race has nothing to mend: there
+    // the clang build's path through it ended with a reported error 4e-8 of Σ|v'|² below the flat's projection on the
+    // full rows (ClosestFlat.ReducedRowsOnManyPosesKeepTheErrorAndReportIt), which the race's other paths must not
+    // meet until that is understood.
+    if (small && iterations_run && !solver.reduced() && pool.size() > 2 && !(e_rms(best.state.error) < kExactStart)) {
       auto by_error = [](const Start& a, const Start& b) { return a.state.error < b.state.error; };
       for (int had = trials; pool.size() > 2 && !stop; had *= 2) {
         std::stable_sort(pool.begin(), pool.end(), by_error);
