@@ -80,7 +80,8 @@ struct ClosestFlatOptions {
   /// choice (fit_closest_flat): on a mesh of several pieces whose every vertex is in a face, where Step 1's transforms
   /// of all vertices are given, a start from the pieces' flats fitted apart (with rigid_starts only where it is
   /// exact); a start from a short rigid refinement of the rigid clusters; a race of the starts past their trial
-  /// iterations (the better half goes on for as many iterations again as it has had, until the better half is two),
+  /// iterations where the rows are not reduced (the better half goes on for as many iterations again as it has had,
+  /// until the better half is two),
   /// and the iterations from the runner-up start as well; and without rigid_starts, where the
   /// iterations and their Gauss–Newton steps end above E_RMS 1e-3 but below 0.5, more iterations under a longer
   /// window (until the energy falls by less than 1 % over 100 of them, at most 10 × max_iterations), where few-pose
@@ -193,11 +194,11 @@ inline bool rigid_starts_need_pca(int handles, int poses) { return 4 * handles >
 /// face) and where Step 1's transforms of all vertices are given, the flat through the pieces' flats (with rigid_starts
 /// only where that flat is exact), each fitted apart with the handles shared out greedily (each to the piece whose flat
 /// leaves the largest error; their fits' events go to `progress` with the piece named and no E_RMS); a start from 30
-/// passes of the rigid refinement from the rigid clusters; where there are more than 4 starts, a race: the better half
-/// of them (rounded up) goes on for as many iterations again as it has had, until the better half is two, the best
-/// start and the runner-up; and where the iterations from the best start end above E_RMS 1e-3, they run from the
-/// runner-up start too and the lower energy is kept. With coarse_only and rigid_starts (a rigid refinement's Step 2)
-/// far from any exact rig, none of these: the best start's flat (see coarse_only).
+/// passes of the rigid refinement from the rigid clusters; where there are more than 4 starts and the rows are not
+/// reduced, a race: the better half of them (rounded up) goes on for as many iterations again as it has had, until the
+/// better half is two, the best start and the runner-up; and where the iterations from the best start end above E_RMS
+/// 1e-3, they run from the runner-up start too and the lower energy is kept. With coarse_only and rigid_starts (a rigid
+/// refinement's Step 2) far from any exact rig, none of these: the best start's flat (see coarse_only).
 /// @param[in] animation           N vertices, P poses (the coordinates the rest of the fit uses)
 /// @param[in] vertex_transforms   Step 1's 12P by M transforms and M residuals: M = N, or, when the coarse phase
 ///                                applies, the M vertices that coarse_vertices() or innermost_coarse_vertices()
